@@ -95,17 +95,21 @@ def in_free_space(p: np.ndarray, world: SphereWorld) -> np.ndarray:
     return np.all(values > 0, axis=-1)
 
 
-def navigation_function(p: np.ndarray, goal: np.ndarray, world: SphereWorld, k: float) -> np.ndarray:
-    """phi(p) of eq. 8 in [0, 1]; exactly 1 on and outside the boundary of the free space."""
+def log_navigation_function(p: np.ndarray, goal: np.ndarray, world: SphereWorld, k: float) -> np.ndarray:
+    """log phi, accurate even where phi rounds to 1 (far from the goal phi = 1 - 1e-14 is common)."""
     values, _ = beta_factors(p, world)
     gamma = np.sum((np.asarray(p, dtype=float) - goal) ** 2, axis=-1)
     inside = np.all(values > 0, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         log_beta = np.sum(np.log(np.where(values > 0, values, 1.0)), axis=-1)
-        log_gamma = np.log(gamma)
-        # phi = (1 + exp(log beta - k log gamma))^(-1/k); at the goal log_gamma = -inf -> phi = 0
-        log_phi = -np.logaddexp(0.0, log_beta - k * log_gamma) / k
-    return np.where(inside, np.exp(log_phi), 1.0)
+        # phi = (1 + exp(log beta - k log gamma))^(-1/k); at the goal log gamma = -inf -> log phi = -inf
+        log_phi = -np.logaddexp(0.0, log_beta - k * np.log(gamma)) / k
+    return np.where(inside, log_phi, 0.0)
+
+
+def navigation_function(p: np.ndarray, goal: np.ndarray, world: SphereWorld, k: float) -> np.ndarray:
+    """phi(p) of eq. 8 in [0, 1]; exactly 1 on and outside the boundary of the free space."""
+    return np.exp(log_navigation_function(p, goal, world, k))
 
 
 def navigation_gradient(p: np.ndarray, goal: np.ndarray, world: SphereWorld, k: float
@@ -125,7 +129,7 @@ def navigation_gradient(p: np.ndarray, goal: np.ndarray, world: SphereWorld, k: 
     log_phi = -np.logaddexp(0.0, x) / k
     # (gamma^k + beta)^(-1/k) = phi / gamma, finite at the goal
     log_scale = -np.logaddexp(k * log_gamma, log_beta) / k
-    w = 0.5 * (1.0 + np.tanh(0.5 * x))  # logistic(x) without overflow
+    w = np.exp(-np.logaddexp(0.0, -x))  # logistic(x), accurate for very negative x too
     bracket = 2.0 * diff - (gamma / k)[..., None] * dlog_beta
     grad = (np.exp(log_scale) * w)[..., None] * bracket
     phi = np.where(inside, np.exp(log_phi), 1.0)

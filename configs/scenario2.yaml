@@ -1,0 +1,76 @@
+# Scenario 2 of the paper: scenario 1 plus scripted human velocity commands (figure 14).
+# The human profile is mission time after engagement; `formation joystick --script` replays it.
+# Everything else is scenario 1 (see configs/scenario1.yaml for what changed from the paper).
+name: scenario2
+description: Scenario 1 with a human pushing the leader south on leg 1 and west on leg 3.
+origin:
+  latitude_deg: 47.397742
+  longitude_deg: 8.545594
+  altitude_m: 488.0
+workspace:
+  center_m: [15.0, 10.0, 12.0]
+  radius_m: 40.0
+  floor_z_m: 0.0
+  obstacles:
+    - {center_m: [10.0, 0.0, 10.0], radius_m: 2.0}
+    - {center_m: [20.0, 20.0, 12.0], radius_m: 2.0}
+    - {center_m: [30.0, 0.0, 12.0], radius_m: 2.0}
+formation:
+  # [i, j, d*_ij]; vehicle 0 is the leader
+  edges:
+    - [1, 0, 1.837117]
+    - [2, 0, 1.837117]
+    - [3, 0, 1.837117]
+    - [4, 0, 1.837117]
+    - [1, 2, 3.0]
+    - [1, 3, 3.0]
+    - [1, 4, 3.0]
+    - [2, 3, 3.0]
+    - [2, 4, 3.0]
+    - [3, 4, 3.0]
+  # initial hover positions relative to the leader: tetrahedron on alternate cube corners,
+  # so every vehicle stands on the ground at its own (x, y)
+  offsets_m:
+    - [0.0, 0.0, 0.0]
+    - [1.06066, 1.06066, 1.06066]
+    - [1.06066, -1.06066, -1.06066]
+    - [-1.06066, 1.06066, -1.06066]
+    - [-1.06066, -1.06066, 1.06066]
+  enclosing_radius_m: 3.5
+  d_low_m: 0.5
+  d_up_m: 4.5
+  rho_inf_m: 0.55
+  lambda_per_s: 0.2
+  k_e: 1.0
+  feedforward: all
+navigation:
+  k: 8
+  k_nf: 0.75
+  normalize: true
+  max_speed_m_s: 2.0
+  slow_radius_m: 3.0
+  max_accel_m_s2: 1.0
+  waypoint_tolerance_m: 1.0
+  start_m: [0.0, 0.0, 6.0]
+  waypoints_m:
+    - [20.0, 4.0, 10.0]
+    - [30.0, -8.0, 10.0]
+    - [20.0, 28.0, 10.0]
+  hold_after_last_s: 12.0
+human:
+  max_speed_m_s: 1.5
+  frame: world
+  timeout_s: 0.5
+  deadband: 0.05
+  clearance_band_m: [0.5, 2.5]
+  # u(t) in the mission frame (ENU, m/s): each segment holds a constant velocity
+  profile:
+    - {t_s: 1.0, duration_s: 9.0, velocity_m_s: [0.0, -1.5, 0.0]}
+    - {t_s: 28.0, duration_s: 10.0, velocity_m_s: [-1.5, 0.0, 0.0]}
+simulation:
+  rate_hz: 100
+  max_duration_s: 240
+  log_rate_hz: 20
+vehicles:
+  count: 5
+  system_ids: [1, 2, 3, 4, 5]

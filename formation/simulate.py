@@ -1,0 +1,235 @@
+"""``formation simulate``: the closed loop in one process, without a network.
+
+Two vehicle models:
+- ``kinematic``: single integrators, p' = v_command (the paper's analysis model);
+- ``quadrotor``: the simulator's rigid-body dynamics with its cascaded low-level controllers
+  (``sim.fleet``), flown by world-frame velocity setpoints, exactly what an autopilot gets.
+
+This and the ground station are the only places where the control law meets a vehicle model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from formation.build import controller_from_scenario, edge_arrays, human_velocity_at
+from formation.config import ConfigError, Scenario, load_scenario
+from formation.metrics import Trajectory, summarize, write_summary
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="scenario YAML file")
+    p.add_argument("--out", default=None, help="run directory (default runs/simulate-<name>)")
+    p.add_argument("--model", choices=("kinematic", "quadrotor"), default="kinematic",
+                   help="vehicle model (default kinematic)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+@dataclass
+class RunLog:
+    """Everything a run records, in memory; written once at the end."""
+
+    t: list[float] = field(default_factory=list)
+    positions: list[np.ndarray] = field(default_factory=list)
+    commands: list[np.ndarray] = field(default_factory=list)
+    human_u: list[np.ndarray] = field(default_factory=list)
+    human_r: list[float] = field(default_factory=list)
+    edge_dist: list[np.ndarray] = field(default_factory=list)
+    edge_err: list[np.ndarray] = field(default_factory=list)
+    rho_low: list[np.ndarray] = field(default_factory=list)
+    rho_up: list[np.ndarray] = field(default_factory=list)
+    step_ratio_max: float = 0.0  # max bound ratio at every control step, not only at logged ones
+    violations: int = 0
+
+
+@dataclass
+class SimulationResult:
+    summary: dict
+    out_dir: Path
+    log: RunLog
+
+
+class KinematicFleet:
+    """Single-integrator vehicles: the position follows the commanded world velocity exactly."""
+
+    def __init__(self, start_enu: np.ndarray) -> None:
+        self.p = np.array(start_enu, dtype=float)
+
+    def positions(self) -> np.ndarray:
+        return self.p
+
+    def apply(self, v_enu: np.ndarray, dt: float) -> None:
+        self.p = self.p + v_enu * dt
+
+
+class QuadrotorFleet:
+    """The simulator's quadrotor model, started hovering at the initial positions."""
+
+    def __init__(self, start_enu: np.ndarray, physics_hz: float = 1000.0, settle_s: float = 2.0) -> None:
+        from control.frames import enu_to_ned, ned_to_enu
+        from sim.fleet import Fleet, Mode
+        from sim.params import load_vehicle_params
+
+        self._to_ned, self._to_enu, self._mode = enu_to_ned, ned_to_enu, Mode
+        start_ned = enu_to_ned(start_enu)
+        ground = start_ned.copy()
+        ground_down = float(start_ned[:, 2].max()) + 20.0  # ground far below: start airborne
+        self.fleet = Fleet(load_vehicle_params(None), ground, physics_hz=physics_hz, ground_down_m=ground_down)
+        self.fleet.pos_ned[:] = start_ned  # placed in the air; POSITION mode holds them
+        for i in range(self.fleet.n):
+            self.fleet.set_mode(i, Mode.POSITION)
+            self.fleet.set_target(i, pos_ned=start_ned[i], yaw_rad=0.0)
+        self.fleet.advance(settle_s)
+        for i in range(self.fleet.n):
+            self.fleet.set_mode(i, Mode.VELOCITY)
+
+    def positions(self) -> np.ndarray:
+        return self._to_enu(self.fleet.pos_ned)
+
+    def apply(self, v_enu: np.ndarray, dt: float) -> None:
+        v_ned = self._to_ned(v_enu)
+        for i in range(self.fleet.n):
+            self.fleet.set_target(i, vel_ned=v_ned[i], yaw_rad=0.0)
+        self.fleet.advance(dt)
+
+
+def run_simulation(scenario: Scenario, out_dir: Path, model: str = "kinematic", plots: bool = True,
+                   progress: bool = True) -> SimulationResult:
+    ctrl = controller_from_scenario(scenario)
+    start = scenario.start_positions() if scenario.formation.offsets_m is not None else _realized_start(scenario)
+    problems = ctrl.check_initial(start)
+    if problems:
+        raise ValueError("initial configuration outside the PPC bounds at t = 0: " + "; ".join(problems))
+    fleet = KinematicFleet(start) if model == "kinematic" else QuadrotorFleet(start)
+
+    dt = 1.0 / scenario.simulation.rate_hz
+    log_every = max(1, round(scenario.simulation.rate_hz / scenario.simulation.log_rate_hz))
+    log = RunLog()
+    ctrl.engage(0.0)
+    t = 0.0
+    done_at: float | None = None
+    steps = int(np.ceil(scenario.simulation.max_duration_s / dt))
+    bar = _progress(scenario.simulation.max_duration_s, f"simulate {scenario.name}", progress)
+    human_s = 0.0
+    for k in range(steps + 1):
+        p = fleet.positions()
+        u = human_velocity_at(scenario, t)
+        out = ctrl.step(t, p, u, dt)
+        log.step_ratio_max = max(log.step_ratio_max, out.max_bound_ratio)
+        log.violations += out.violations
+        if np.any(u):
+            human_s += dt
+        if k % log_every == 0:
+            log.t.append(t)
+            log.positions.append(p.copy())
+            log.commands.append(out.velocity_enu.copy())
+            log.human_u.append(u.copy())
+            log.human_r.append(out.human_weight)
+            log.edge_dist.append(out.distance_m)
+            log.edge_err.append(out.error_m)
+            log.rho_low.append(out.rho_low_m)
+            log.rho_up.append(out.rho_up_m)
+            if bar:
+                bar.update(t, waypoint=min(out.waypoint_index + 1, len(scenario.navigation.waypoints_m)),
+                           ratio=f"{out.max_bound_ratio:.2f}")
+        if out.mission_complete and done_at is None:
+            done_at = t
+        if done_at is not None and t >= done_at + scenario.navigation.hold_after_last_s:
+            break
+        fleet.apply(out.velocity_enu, dt)
+        t = (k + 1) * dt  # no drift from summing dt
+    if bar:
+        bar.close()
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    traj = Trajectory(np.array(log.t), np.array(log.positions))
+    summary = summarize(traj, scenario, t_engage_s=0.0, source="truth", human_input_s=human_s)
+    # the logged samples can miss a peak between them: report the worst over every control step
+    summary["max_bound_ratio"] = max(summary["max_bound_ratio"], log.step_ratio_max)
+    summary["bound_violations"] = log.violations
+    summary["model"] = model
+    summary["control_rate_hz"] = scenario.simulation.rate_hz
+    _write_csvs(out_dir, scenario, log)
+    write_summary(out_dir / "summary.json", summary)
+    shutil.copyfile(scenario.path, out_dir / "scenario.yaml")
+    if plots:
+        from formation.report import write_plots
+
+        write_plots(out_dir)
+    return SimulationResult(summary, out_dir, log)
+
+
+def _realized_start(scenario: Scenario) -> np.ndarray:
+    from control.rigidity import best_realization
+
+    i, j, d = edge_arrays(scenario)
+    p, _ = best_realization(scenario.n_vehicles, np.stack([i, j], axis=1), d)
+    return np.asarray(scenario.navigation.start_m) + p - p[0]
+
+
+def _progress(total: float, label: str, enabled: bool):
+    if not enabled:
+        return None
+    try:
+        from formation.progress import Progress
+    except ImportError:  # pragma: no cover - the progress module ships with the package
+        return None
+    return Progress(total, label)
+
+
+def _write_csvs(out: Path, scenario: Scenario, log: RunLog) -> None:
+    n = scenario.n_vehicles
+    t = np.array(log.t)
+    pos = np.array(log.positions)  # (T, n, 3)
+    ids = np.tile(np.arange(n), len(t))
+    tt = np.repeat(t, n)
+    flat = pos.reshape(-1, 3)
+    _write(out / "trajectory.csv", "t_s,id,x_m,y_m,z_m",
+           np.column_stack([tt, ids, flat]), ["%.3f", "%d", "%.4f", "%.4f", "%.4f"])
+    cmd = np.array(log.commands).reshape(-1, 3)
+    hu = np.repeat(np.array(log.human_u), n, axis=0)
+    hr = np.repeat(np.array(log.human_r), n)
+    _write(out / "commands.csv", "t_s,id,vx_m_s,vy_m_s,vz_m_s,human_x_m_s,human_y_m_s,human_z_m_s,human_weight",
+           np.column_stack([tt, ids, cmd, hu, hr]), ["%.3f", "%d"] + ["%.4f"] * 6 + ["%.4f"])
+    i, j, _ = edge_arrays(scenario)
+    m = len(i)
+    te = np.repeat(t, m)
+    _write(out / "edges.csv", "t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m",
+           np.column_stack([te, np.tile(i, len(t)), np.tile(j, len(t)), np.array(log.edge_dist).ravel(),
+                            np.array(log.edge_err).ravel(), np.array(log.rho_low).ravel(),
+                            np.array(log.rho_up).ravel()]),
+           ["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f"])
+
+
+def _write(path: Path, header: str, rows: np.ndarray, fmt: list[str]) -> None:
+    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    try:
+        scenario = load_scenario(args.config)
+    except ConfigError as exc:
+        print(f"formation simulate: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / f"simulate-{scenario.name}"
+    try:
+        result = run_simulation(scenario, out, model=args.model, plots=not args.no_plots,
+                                progress=not args.quiet)
+    except ValueError as exc:
+        print(f"formation simulate: {exc}", file=sys.stderr)
+        return 1
+    s = result.summary
+    reached = ", ".join("-" if x is None else f"{x:.1f} s" for x in s["waypoints_reached_s"])
+    print(f"mission_complete={s['mission_complete']} waypoints: {reached} "
+          f"max_bound_ratio={s['max_bound_ratio']:.3f} min_pair={s['min_pair_distance_m']:.2f} m "
+          f"min_clearance={s['min_obstacle_clearance_m']} m  -> {out}")
+    # exit 1 when the mission did not complete, so scripts can tell
+    return 0 if s["mission_complete"] else 1
