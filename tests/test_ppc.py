@@ -71,7 +71,9 @@ def test_rigidity_matrix_is_the_jacobian_of_the_distances() -> None:
         dp[col] = h
         plus = (p.ravel() + dp).reshape(5, 3)
         minus = (p.ravel() - dp).reshape(5, 3)
-        fd = (np.linalg.norm(plus[K5_I] - plus[K5_J], axis=1) - np.linalg.norm(minus[K5_I] - minus[K5_J], axis=1)) / (2 * h)
+        d_plus = np.linalg.norm(plus[K5_I] - plus[K5_J], axis=1)
+        d_minus = np.linalg.norm(minus[K5_I] - minus[K5_J], axis=1)
+        fd = (d_plus - d_minus) / (2 * h)
         np.testing.assert_allclose(R[:, col], fd, atol=1e-6)
 
 
