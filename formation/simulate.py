@@ -69,23 +69,32 @@ class KinematicFleet:
 
 
 class QuadrotorFleet:
-    """The simulator's quadrotor model, started hovering at the initial positions."""
+    """The simulator's quadrotor model: take off from the floor, climb to the initial hover positions
+    in position hold, then fly world-frame velocity setpoints at a constant heading (north)."""
 
-    def __init__(self, start_enu: np.ndarray, physics_hz: float = 1000.0, settle_s: float = 2.0) -> None:
+    def __init__(self, start_enu: np.ndarray, floor_z_m: float, physics_hz: float = 1000.0,
+                 settle_tolerance_m: float = 0.05, max_takeoff_s: float = 60.0) -> None:
         from control.frames import enu_to_ned, ned_to_enu
         from sim.fleet import Fleet, Mode
         from sim.params import load_vehicle_params
 
-        self._to_ned, self._to_enu, self._mode = enu_to_ned, ned_to_enu, Mode
-        start_ned = enu_to_ned(start_enu)
-        ground = start_ned.copy()
-        ground_down = float(start_ned[:, 2].max()) + 20.0  # ground far below: start airborne
-        self.fleet = Fleet(load_vehicle_params(None), ground, physics_hz=physics_hz, ground_down_m=ground_down)
-        self.fleet.pos_ned[:] = start_ned  # placed in the air; POSITION mode holds them
+        self._to_ned, self._to_enu = enu_to_ned, ned_to_enu
+        hover_ned = enu_to_ned(start_enu)
+        self.fleet = Fleet(load_vehicle_params(None), hover_ned, physics_hz=physics_hz, ground_down_m=-floor_z_m)
         for i in range(self.fleet.n):
+            self.fleet.set_target(i, pos_ned=hover_ned[i], vel_ned=np.zeros(3), yaw_rad=0.0)
             self.fleet.set_mode(i, Mode.POSITION)
-            self.fleet.set_target(i, pos_ned=start_ned[i], yaw_rad=0.0)
-        self.fleet.advance(settle_s)
+        # engagement waits for every vehicle to be at its hover position and nearly still
+        waited = 0.0
+        while waited < max_takeoff_s:
+            self.fleet.advance(0.1)
+            waited += 0.1
+            err = np.linalg.norm(self.fleet.pos_ned - hover_ned, axis=1).max()
+            if err < settle_tolerance_m and np.linalg.norm(self.fleet.vel_ned, axis=1).max() < 0.05:
+                break
+        else:
+            raise RuntimeError(f"the quadrotors did not settle at their hover positions within {max_takeoff_s} s")
+        self.takeoff_s = waited
         for i in range(self.fleet.n):
             self.fleet.set_mode(i, Mode.VELOCITY)
 
@@ -106,7 +115,10 @@ def run_simulation(scenario: Scenario, out_dir: Path, model: str = "kinematic", 
     problems = ctrl.check_initial(start)
     if problems:
         raise ValueError("initial configuration outside the PPC bounds at t = 0: " + "; ".join(problems))
-    fleet = KinematicFleet(start) if model == "kinematic" else QuadrotorFleet(start)
+    if model == "kinematic":
+        fleet: KinematicFleet | QuadrotorFleet = KinematicFleet(start)
+    else:
+        fleet = QuadrotorFleet(start, scenario.workspace.floor_z_m)
 
     dt = 1.0 / scenario.simulation.rate_hz
     log_every = max(1, round(scenario.simulation.rate_hz / scenario.simulation.log_rate_hz))

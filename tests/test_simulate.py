@@ -100,3 +100,18 @@ def test_cli_exit_codes(tmp_path: Path) -> None:
     assert main(["simulate", str(ROOT / "configs" / "scenario1.yaml"), "--out", str(tmp_path / "a"),
                  "--no-plots", "--quiet"]) == 0
     assert main(["simulate", str(tmp_path / "missing.yaml"), "--quiet"]) == 2
+
+
+def test_quadrotor_model_meets_the_kinematic_figures(tmp_path: Path) -> None:
+    """Issue 3: the same closed loop on the rigid-body model with its cascaded low-level control."""
+    scenario = load_scenario(ROOT / "configs" / "scenario1.yaml")
+    s = run_simulation(scenario, tmp_path, model="quadrotor", plots=False, progress=False).summary
+    f = scenario.formation
+    assert s["model"] == "quadrotor" and s["mission_complete"] is True
+    assert s["waypoints_reached_s"][-1] <= 120.0
+    assert s["max_bound_ratio"] < 1.0
+    assert s["min_pair_distance_m"] > f.d_low_m
+    assert s["max_leader_distance_m"] <= f.enclosing_radius_m
+    assert s["min_obstacle_clearance_m"] > 0
+    assert s["min_altitude_m"] >= scenario.workspace.floor_z_m
+    assert s["final_edge_error_max_m"] <= 0.10
