@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim.cli", "run simulated MAVLink quadrotors on UDP ports"),
     "gcs": ("gcs.cli", "fly the formation over MAVLink"),
     "report": ("formation.report", "draw the plots of a run directory"),
+    "joystick": ("formation.joystick", "send MANUAL_CONTROL from a gamepad, the keyboard or a script"),
 }
 
 
