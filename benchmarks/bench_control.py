@@ -51,38 +51,40 @@ def _time(fn, repeats: int, min_s: float) -> list[float]:
     return out
 
 
+def _measure(n: int, quick: bool, repeats: int, min_s: float, memory: bool) -> dict:
+    spec, p = _spec(n)
+    ctrl = FormationController(spec)
+    ctrl.engage(0.0)
+    u = np.array([0.3, 0.0, 0.0])
+    ours = _time(lambda: ctrl.step(1.0, p, u, 0.05), repeats, min_s)
+    row = {"area": "control", "vehicles": n, "edges": len(spec.edge_i), "step_ms": 1e3 * float(np.median(ours)),
+           "step_ms_min": 1e3 * min(ours), "step_ms_max": 1e3 * max(ours)}
+    dense_bytes = 8 * len(spec.edge_i) * (3 * n + len(spec.edge_i))
+    if dense_bytes < 2e9 and not (quick and n >= 5000):
+        def dense() -> None:
+            leader_velocity(p[0], spec.waypoints[0], spec.world, spec.k, spec.max_speed, spec.slow_radius)
+            ppc_velocity_dense(p, 1.0, spec.edge_i, spec.edge_j, spec.bounds, spec.k_e)
+
+        base = _time(dense, max(1, repeats // 2) if n >= 500 else repeats, min_s)
+        row["dense_ms"] = 1e3 * float(np.median(base))
+        row["speedup"] = row["dense_ms"] / row["step_ms"]
+    else:
+        row["dense_ms"] = None
+        row["speedup"] = None
+        row["note"] = f"dense baseline skipped: R and Xi need {dense_bytes / 1e9:.1f} GB"
+    if memory:
+        tracemalloc.start()
+        ctrl.step(1.0, p, u, 0.05)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        row["peak_step_memory_mb"] = peak / 1e6
+    return row
+
+
 def run(quick: bool = False) -> list[dict]:
     sizes = (5, 50, 500, 5000)
     repeats, min_s = (3, 0.05) if quick else (7, 0.3)
-    rows = []
-    for n in sizes:
-        spec, p = _spec(n)
-        ctrl = FormationController(spec)
-        ctrl.engage(0.0)
-        u = np.array([0.3, 0.0, 0.0])
-        ours = _time(lambda: ctrl.step(1.0, p, u, 0.05), repeats, min_s)
-        row = {"area": "control", "vehicles": n, "edges": len(spec.edge_i),
-               "step_ms": 1e3 * float(np.median(ours)), "step_ms_min": 1e3 * min(ours), "step_ms_max": 1e3 * max(ours)}
-        dense_bytes = 8 * len(spec.edge_i) * (3 * n + len(spec.edge_i))
-        if dense_bytes < 2e9 and not (quick and n >= 5000):
-            def dense() -> None:
-                leader_velocity(p[0], spec.waypoints[0], spec.world, spec.k, spec.max_speed, spec.slow_radius)
-                ppc_velocity_dense(p, 1.0, spec.edge_i, spec.edge_j, spec.bounds, spec.k_e)
-            base = _time(dense, max(1, repeats // 2) if n >= 500 else repeats, min_s)
-            row["dense_ms"] = 1e3 * float(np.median(base))
-            row["speedup"] = row["dense_ms"] / row["step_ms"]
-        else:
-            row["dense_ms"] = None
-            row["speedup"] = None
-            row["note"] = f"dense baseline skipped: R and Xi need {dense_bytes / 1e9:.1f} GB"
-        if n == sizes[-1]:
-            tracemalloc.start()
-            ctrl.step(1.0, p, u, 0.05)
-            _, peak = tracemalloc.get_traced_memory()
-            tracemalloc.stop()
-            row["peak_step_memory_mb"] = peak / 1e6
-        rows.append(row)
-    return rows
+    return [_measure(n, quick, repeats, min_s, memory=n == sizes[-1]) for n in sizes]
 
 
 def print_table(rows: list[dict]) -> None:
@@ -91,9 +93,10 @@ def print_table(rows: list[dict]) -> None:
     for r in rows:
         dense = "-" if r["dense_ms"] is None else f"{r['dense_ms']:.3f}"
         sp = "-" if r["speedup"] is None else f"{r['speedup']:.1f}x"
-        print(f"{r['vehicles']:>8} {r['edges']:>6} {r['step_ms']:>8.3f} [{r['step_ms_min']:.3f}..{r['step_ms_max']:.3f}]"
-              f" {dense:>10} {sp:>8}" + (f"  peak {r['peak_step_memory_mb']:.1f} MB" if "peak_step_memory_mb" in r else "")
-              + (f"  ({r['note']})" if "note" in r else ""))
+        extra = f"  peak {r['peak_step_memory_mb']:.1f} MB" if "peak_step_memory_mb" in r else ""
+        extra += f"  ({r['note']})" if "note" in r else ""
+        spread = f"[{r['step_ms_min']:.3f}..{r['step_ms_max']:.3f}]"
+        print(f"{r['vehicles']:>8} {r['edges']:>6} {r['step_ms']:>8.3f} {spread} {dense:>10} {sp:>8}{extra}")
 
 
 if __name__ == "__main__":
