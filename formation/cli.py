@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim.cli", "run simulated MAVLink quadrotors on UDP ports"),
     "gcs": ("gcs.cli", "fly the formation over MAVLink"),
     "report": ("formation.report", "draw the plots of a run directory"),
+    "demo": ("formation.demo", "fly the paper's mission with simulated vehicles, the ground station and the joystick"),
     "joystick": ("formation.joystick", "send MANUAL_CONTROL from a gamepad, the keyboard or a script"),
 }
 

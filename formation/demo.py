@@ -1,0 +1,234 @@
+"""``formation demo``: five simulated vehicles, the ground station and (scenario 2) the scripted
+joystick as separate processes on loopback UDP; waits for the mission, stops everything it started,
+and writes a report computed from the simulator's truth.
+
+Run directory layout (default ``runs/<timestamp>``):
+
+    truth/       the simulator's log: trajectory.csv (true state), events.jsonl
+    gcs/         the ground station's run directory (telemetry.tlog, estimates, events.log, summary.json)
+    joystick.log the joystick tool's output (scenario 2)
+    trajectory.csv, edges.csv, commands.csv, summary.json (source "truth"), *.png, report.html
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = {"1": "scenario1.yaml", "2": "scenario2.yaml"}
+DEFAULT_SPEEDUP = 5.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="2", help="paper scenario (default 2)")
+    p.add_argument("--config", default=None, help="a scenario file instead of --scenario")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
+    p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP,
+                   help=f"simulated time per wall second (default {DEFAULT_SPEEDUP})")
+    p.add_argument("--out", default=None, help="report directory (default runs/<timestamp>)")
+    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0 (default 14540)")
+    p.add_argument("--joystick-port", type=int, default=14600, help="UDP port the ground station reads (14600)")
+    p.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up (default: derived)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+@dataclass
+class DemoResult:
+    out_dir: Path
+    summary: dict
+    gcs_exit: int
+    contacts: list[dict]
+
+
+def _formation_cmd() -> list[str]:
+    exe = Path(sys.executable).with_name("formation")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "formation.cli"]
+
+
+def _stop(proc: subprocess.Popen, name: str, grace_s: float = 10.0) -> int:
+    """SIGTERM, then SIGKILL after a grace period; returns the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            print(f"formation demo: {name} did not stop on SIGTERM; killing pid {proc.pid}", file=sys.stderr)
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: float = DEFAULT_SPEEDUP,
+             base_port: int = 14540, joystick_port: int = 14600, timeout_s: float | None = None,
+             progress: bool = True) -> DemoResult:
+    from formation.config import load_scenario
+
+    scenario = load_scenario(config)
+    out.mkdir(parents=True, exist_ok=True)
+    truth, gcs_dir = out / "truth", out / "gcs"
+    cmd = _formation_cmd()
+    n = scenario.n_vehicles
+    links = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
+    if timeout_s is None:
+        timeout_s = 60.0 + 2.0 * scenario.simulation.max_duration_s / speedup
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    procs: list[tuple[str, subprocess.Popen]] = []
+    logs = []
+    try:
+        sim_log = open(out / "sim.log", "w")  # noqa: SIM115 - closed in finally
+        logs.append(sim_log)
+        sim = subprocess.Popen(cmd + ["sim", "--count", str(n), "--world", str(config), "--autopilot", autopilot,
+                                      "--speedup", str(speedup), "--base-port", str(base_port), "--log", str(truth)],
+                               stdout=sim_log, stderr=subprocess.STDOUT, env=env)
+        procs.append(("simulator", sim))
+        if scenario.human.profile:
+            js_log = open(out / "joystick.log", "w")  # noqa: SIM115
+            logs.append(js_log)
+            js = subprocess.Popen(cmd + ["joystick", "--script", str(config), "--clock", "gcs",
+                                         "--to", f"udpout:127.0.0.1:{joystick_port}"],
+                                  stdout=js_log, stderr=subprocess.STDOUT, env=env)
+            procs.append(("joystick", js))
+        gcs_log = open(out / "gcs.log", "w")  # noqa: SIM115
+        logs.append(gcs_log)
+        gcs_args = cmd + ["gcs", str(config), "--autopilot", autopilot, "--out", str(gcs_dir),
+                          "--joystick", f"udpin:127.0.0.1:{joystick_port}"]
+        for url in links:
+            gcs_args += ["--vehicle", url]
+        gcs = subprocess.Popen(gcs_args, stdout=gcs_log, stderr=subprocess.STDOUT, env=env)
+        procs.append(("ground station", gcs))
+        t0 = time.monotonic()
+        while gcs.poll() is None:
+            el = time.monotonic() - t0
+            if el > timeout_s:
+                raise TimeoutError(f"the mission did not end within {timeout_s:.0f} s (wall); see {out / 'gcs.log'}")
+            for name, p in procs:
+                if name == "simulator" and p.poll() is not None:
+                    raise RuntimeError(f"the simulator exited with code {p.returncode}; see {out / 'sim.log'}")
+            if progress:
+                print(f"\rformation demo: flying ({el:5.0f} s wall) - {_last_line(out / 'gcs.log')[:90]:<90}",
+                      end="", file=sys.stderr, flush=True)
+            time.sleep(0.5)
+        if progress:
+            print(file=sys.stderr)
+        gcs_exit = gcs.returncode
+    finally:
+        for name, p in reversed(procs):
+            _stop(p, name)
+        for fh in logs:
+            fh.close()
+    return _report(scenario, config, out, truth, gcs_dir, gcs_exit)
+
+
+def _last_line(path: Path) -> str:
+    try:
+        with path.open("rb") as fh:
+            fh.seek(max(0, path.stat().st_size - 400))
+            lines = fh.read().decode(errors="replace").replace("\r", "\n").strip().splitlines()
+        return lines[-1] if lines else ""
+    except OSError:
+        return ""
+
+
+def _report(scenario, config: Path, out: Path, truth: Path, gcs_dir: Path, gcs_exit: int) -> DemoResult:
+    from formation.metrics import load_trajectory, summarize, write_summary
+    from formation.report import write_plots, write_report_html
+
+    gcs_summary_path = gcs_dir / "summary.json"
+    if not gcs_summary_path.exists():
+        raise RuntimeError(f"the ground station wrote no summary (exit {gcs_exit}); see {out / 'gcs.log'}")
+    gcs_summary = json.loads(gcs_summary_path.read_text())
+    t_engage = gcs_summary.get("t_engage_s")
+    if t_engage is None:
+        raise RuntimeError(f"{gcs_summary_path} has no t_engage_s: the formation never engaged")
+    traj = load_trajectory(truth / "trajectory.csv", scenario.n_vehicles)
+    t_end = t_engage + float(gcs_summary["duration_s"])
+    summary = summarize(traj, scenario, t_engage_s=t_engage, t_end_s=t_end, source="truth",
+                        human_input_s=float(gcs_summary.get("human_input_s", 0.0)))
+    contacts = _contacts(truth)
+    summary["contacts"] = len(contacts)
+    summary["gcs_exit_code"] = gcs_exit
+    summary["autopilot"] = gcs_summary.get("autopilot")
+    write_summary(out / "summary.json", summary)
+    _write_truth_run(scenario, traj, t_engage, t_end, out)
+    if (gcs_dir / "commands.csv").exists():
+        shutil.copyfile(gcs_dir / "commands.csv", out / "commands.csv")
+    shutil.copyfile(config, out / "scenario.yaml")
+    write_plots(out)
+    write_report_html(out, title=f"formation demo: {scenario.name}")
+    return DemoResult(out, summary, gcs_exit, contacts)
+
+
+def _contacts(truth: Path) -> list[dict]:
+    path = truth / "events.jsonl"
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        if line.strip():
+            ev = json.loads(line)
+            if "contact" in str(ev.get("kind", "")) or "crash" in str(ev.get("kind", "")):
+                out.append(ev)
+    return out
+
+
+def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -> None:
+    """trajectory.csv and edges.csv of the engaged window in mission time (t = 0 at engagement)."""
+    from formation.build import edge_arrays
+
+    sel = (traj.t_s >= t_engage) & (traj.t_s <= t_end)
+    t = traj.t_s[sel] - t_engage
+    p = traj.positions_m[sel]
+    n = p.shape[1]
+    rows = np.column_stack([np.repeat(t, n), np.tile(np.arange(n), len(t)), p.reshape(-1, 3)])
+    np.savetxt(out / "trajectory.csv", rows, delimiter=",", header="t_s,id,x_m,y_m,z_m", comments="",
+               fmt=["%.3f", "%d", "%.4f", "%.4f", "%.4f"])
+    f = scenario.formation
+    i, j, d = edge_arrays(scenario)
+    dist = np.linalg.norm(p[:, i] - p[:, j], axis=-1)
+    decay = np.exp(-f.lambda_per_s * t)[:, None]
+    rl = (d - f.d_low_m - f.rho_inf_m) * decay + f.rho_inf_m
+    ru = (f.d_up_m - d - f.rho_inf_m) * decay + f.rho_inf_m
+    m = len(i)
+    rows = np.column_stack([np.repeat(t, m), np.tile(i, len(t)), np.tile(j, len(t)), dist.ravel(),
+                            (dist - d).ravel(), rl.ravel(), ru.ravel()])
+    np.savetxt(out / "edges.csv", rows, delimiter=",", header="t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m",
+               comments="", fmt=["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f"])
+
+
+def run(args: argparse.Namespace) -> int:
+    from formation.config import ConfigError
+
+    config = Path(args.config) if args.config else ROOT / "configs" / SCENARIOS[args.scenario]
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    if args.speedup <= 0:
+        print("formation demo: --speedup must be > 0", file=sys.stderr)
+        return 2
+    try:
+        result = run_demo(config, out, autopilot=args.autopilot, speedup=args.speedup, base_port=args.base_port,
+                          joystick_port=args.joystick_port, timeout_s=args.timeout, progress=not args.quiet)
+    except ConfigError as exc:
+        print(f"formation demo: {exc}", file=sys.stderr)
+        return 2
+    except (RuntimeError, TimeoutError, ValueError) as exc:
+        print(f"formation demo: {exc}", file=sys.stderr)
+        return 1
+    s = result.summary
+    reached = ", ".join("-" if x is None else f"{x:.1f} s" for x in s["waypoints_reached_s"])
+    print(f"report: {(result.out_dir / 'report.html').resolve()}")
+    print(f"mission complete: {s['mission_complete']}   waypoints reached at: {reached}")
+    print(f"max bound ratio {s['max_bound_ratio']:.3f}   min pair distance {s['min_pair_distance_m']:.2f} m   "
+          f"min obstacle clearance {s['min_obstacle_clearance_m']:.2f} m   final edge error "
+          f"{s['final_edge_error_max_m']:.3f} m   contacts {s['contacts']}")
+    ok = s["mission_complete"] and s["contacts"] == 0 and s["max_bound_ratio"] < 1 and result.gcs_exit == 0
+    return 0 if ok else 1
