@@ -99,7 +99,10 @@ def _solve_lengths(x0: np.ndarray, edges: np.ndarray, d_star: np.ndarray) -> np.
         p = np.vstack([np.zeros(3), x.reshape(n - 1, 3)])
         return edge_lengths(p, edges) - d_star
 
-    sol = least_squares(fun, x0, method="trf", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
+    def jac(x: np.ndarray) -> np.ndarray:  # eq. 4-5 without the leader's (pinned) columns
+        return rigidity_matrix(np.vstack([np.zeros(3), x.reshape(n - 1, 3)]), edges)[:, 3:]
+
+    sol = least_squares(fun, x0, jac=jac, method="trf", xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
     return np.vstack([np.zeros(3), sol.x.reshape(n - 1, 3)])
 
 

@@ -1,0 +1,42 @@
+"""``formation check CONFIG [--json]``: can this scenario be flown? (see :mod:`control.checks`).
+
+One line per finding, ``PASS|WARN|FAIL name: detail``, then a summary line. Exit status: 0 when
+nothing fails (warnings allowed), 1 when a check fails, 2 when the file cannot be read or does
+not match the schema (the ConfigError message goes to stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_FILE = 0, 1, 2
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", metavar="CONFIG", help="scenario YAML file")
+    parser.add_argument("--json", action="store_true", help="print the findings as a JSON list on stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    from control.checks import check_scenario
+    from formation.config import ConfigError, load_scenario
+
+    try:
+        scenario = load_scenario(args.config)
+    except ConfigError as exc:
+        print(f"formation check: {exc}", file=sys.stderr)
+        return EXIT_BAD_FILE
+    findings = check_scenario(scenario)
+    if args.json:
+        json.dump([f.to_dict() for f in findings], sys.stdout, indent=2, allow_nan=False)
+        sys.stdout.write("\n")
+    else:
+        for f in findings:
+            print(f"{f.severity.upper()} {f.name}: {f.detail}")
+        counts = {s: sum(f.severity == s for f in findings) for s in ("pass", "warn", "fail")}
+        verdict = "FAILED" if counts["fail"] else "ok"
+        print(f"{verdict}: {counts['pass']} passed, {counts['warn']} warning(s), {counts['fail']} failed "
+              f"({scenario.path})")
+    return EXIT_FAIL if any(not f.ok for f in findings) else EXIT_OK
