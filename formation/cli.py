@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "gcs": ("gcs.cli", "fly the formation over MAVLink"),
     "report": ("formation.report", "draw the plots of a run directory"),
     "demo": ("formation.demo", "fly the paper's mission with simulated vehicles, the ground station and the joystick"),
+    "bench": ("formation.bench", "benchmarks against the tools users would pick instead"),
     "joystick": ("formation.joystick", "send MANUAL_CONTROL from a gamepad, the keyboard or a script"),
 }
 
