@@ -40,7 +40,7 @@ formation:
   d_up_m: 4.5
   rho_inf_m: 0.55
   lambda_per_s: 0.2
-  k_e: 0.2
+  k_e: 0.05
   feedforward: all
 navigation:
   k: 8

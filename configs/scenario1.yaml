@@ -5,8 +5,10 @@
 #   but not globally rigid: the leader can flip through face 1-3-4 and leave the r_c sphere.
 # - workspace: centre moved to [15, 10, 12] so inflated obstacle 3 no longer crosses the shrunk
 #   wall; obstacles raised so that, inflated by r_c, they clear the floor (the paper has no ground).
-# - gains: normalized, saturated navigation speed (raw K_NF * grad stalls), k = 8; k_E = 0.2
-#   (k_E = 1 oscillates against the quadrotors' velocity-loop lag near rho_inf, where Xi^2 ~ 12).
+# - gains: normalized, saturated navigation speed (raw K_NF * grad stalls), k = 8; k_E = 0.05.
+#   Near steady state the PPC loop gain is k_E * Xi^2 * lambda_max(R R^T) ~ k_E * 12 * 5 per second;
+#   over MAVLink at 20 Hz with telemetry delay, k_E = 0.2 (12/s) limit-cycles at 0.2-0.3 m edge error
+#   and k_E = 1 diverges even in process; k_E = 0.05 (3/s) holds the edges within 1 cm.
 name: scenario1
 description: Five quadrotors, tetrahedron formation, three waypoints, no human input.
 origin:
@@ -47,7 +49,7 @@ formation:
   d_up_m: 4.5
   rho_inf_m: 0.55
   lambda_per_s: 0.2
-  k_e: 0.2
+  k_e: 0.05
   feedforward: all
 navigation:
   k: 8

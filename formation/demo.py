@@ -108,6 +108,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
         gcs = subprocess.Popen(gcs_args, stdout=gcs_log, stderr=subprocess.STDOUT, env=env)
         procs.append(("ground station", gcs))
         t0 = time.monotonic()
+        last_line = ""
         while gcs.poll() is None:
             el = time.monotonic() - t0
             if el > timeout_s:
@@ -116,11 +117,11 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
                 if name == "simulator" and p.poll() is not None:
                     raise RuntimeError(f"the simulator exited with code {p.returncode}; see {out / 'sim.log'}")
             if progress:
-                print(f"\rformation demo: flying ({el:5.0f} s wall) - {_last_line(out / 'gcs.log')[:90]:<90}",
-                      end="", file=sys.stderr, flush=True)
+                line = _last_line(out / "gcs.log")
+                if line != last_line:
+                    print(f"[{el:5.0f} s] {line}", file=sys.stderr, flush=True)
+                    last_line = line
             time.sleep(0.5)
-        if progress:
-            print(file=sys.stderr)
         gcs_exit = gcs.returncode
     finally:
         for name, p in reversed(procs):
@@ -148,9 +149,10 @@ def _report(scenario, config: Path, out: Path, truth: Path, gcs_dir: Path, gcs_e
     if not gcs_summary_path.exists():
         raise RuntimeError(f"the ground station wrote no summary (exit {gcs_exit}); see {out / 'gcs.log'}")
     gcs_summary = json.loads(gcs_summary_path.read_text())
-    t_engage = gcs_summary.get("t_engage_s")
+    # engagement in the vehicles' clock: the simulator's truth log uses the same time base
+    t_engage = gcs_summary.get("t_engage_vehicle_s")
     if t_engage is None:
-        raise RuntimeError(f"{gcs_summary_path} has no t_engage_s: the formation never engaged")
+        raise RuntimeError(f"{gcs_summary_path} has no t_engage_vehicle_s: the formation never engaged")
     traj = load_trajectory(truth / "trajectory.csv", scenario.n_vehicles)
     t_end = t_engage + float(gcs_summary["duration_s"])
     summary = summarize(traj, scenario, t_engage_s=t_engage, t_end_s=t_end, source="truth",
