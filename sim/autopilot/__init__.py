@@ -1,0 +1,20 @@
+"""Per-vehicle autopilot emulation behind one interface: :class:`Autopilot`.
+
+``AUTOPILOTS`` maps the ``--autopilot`` names to the classes and their parameter tables.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from sim.autopilot.ardupilot import ArduCopter
+from sim.autopilot.base import Autopilot, TelemetryNoise, VehicleState
+from sim.autopilot.px4 import PX4
+from sim.params_mav import ParamTable, ardupilot_params, px4_params
+
+AUTOPILOTS: dict[str, tuple[type[Autopilot], Callable[[int], ParamTable]]] = {
+    "ardupilot": (ArduCopter, ardupilot_params),
+    "px4": (PX4, px4_params),
+}
+
+__all__ = ["AUTOPILOTS", "ArduCopter", "Autopilot", "PX4", "TelemetryNoise", "VehicleState"]

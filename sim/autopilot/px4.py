@@ -1,0 +1,390 @@
+"""PX4 emulation: custom_mode encoding, OFFBOARD rules, failsafes (PX4 v1.14 behaviour).
+
+custom_mode = main << 16 | sub << 24. Main modes MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, OFFBOARD 6,
+STABILIZED 7; AUTO sub modes TAKEOFF 2, LOITER 3 ("Hold"), MISSION 4 (refused: no missions), RTL 5,
+LAND 6. ACRO and the others are refused.
+
+* OFFBOARD is accepted only after SET_POSITION_TARGET_LOCAL_NED (frames 1 and 8 only) or
+  SET_POSITION_TARGET_GLOBAL_INT (frames 5 and 6) has streamed
+  for ``OFFBOARD_PRIMING_S`` with no gap over ``OFFBOARD_GAP_S``. In OFFBOARD, COM_OF_LOSS_T without
+  a setpoint switches to Hold (AUTO.LOITER) with a STATUSTEXT.
+* NAV_TAKEOFF: param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT above home), at least
+  MIS_TAKEOFF_ALT above home; the vehicle climbs in AUTO.TAKEOFF and then switches to Hold.
+* Manual modes need MANUAL_CONTROL (from MAV_GCS_SYSID, i.e. 255) no older than COM_RC_LOSS_T; in
+  flight its loss triggers NAV_RCL_ACT (Hold, Return or Land).
+* In BODY_NED (8) velocity and acceleration are rotated by yaw; a position is an offset from the
+  current position rotated by yaw. Yaw is absolute in both frames.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from sim.autopilot.base import Autopilot, Setpoint, m2, yaw_to_ned
+
+
+def px4_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD_MAIN, STABILIZED = 1, 2, 3, 4, 5, 6, 7
+TAKEOFF = px4_mode(AUTO, 2)
+HOLD = px4_mode(AUTO, 3)
+MISSION = px4_mode(AUTO, 4)
+RTL = px4_mode(AUTO, 5)
+LAND = px4_mode(AUTO, 6)
+OFFBOARD = px4_mode(OFFBOARD_MAIN)
+MODE_NAMES = {px4_mode(MANUAL): "MANUAL", px4_mode(ALTCTL): "ALTCTL", px4_mode(POSCTL): "POSCTL",
+              px4_mode(STABILIZED): "STABILIZED", TAKEOFF: "AUTO.TAKEOFF", HOLD: "AUTO.LOITER",
+              MISSION: "AUTO.MISSION", RTL: "AUTO.RTL", LAND: "AUTO.LAND", OFFBOARD: "OFFBOARD"}
+MANUAL_MODES = {px4_mode(MANUAL), px4_mode(ALTCTL), px4_mode(POSCTL), px4_mode(STABILIZED)}
+AUTO_MODES = {TAKEOFF, HOLD, MISSION, RTL, LAND, OFFBOARD}
+OFFBOARD_PRIMING_S = 1.0
+OFFBOARD_GAP_S = 0.5  # a setpoint stream with a longer gap starts again (PX4 wants > 2 Hz)
+
+
+class PX4(Autopilot):
+    MAV_AUTOPILOT = m2.MAV_AUTOPILOT_PX4
+    NAME = "px4"
+    LAND_DETECT_S = 0.5
+    FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255  # v1.14.0 release
+    CAPABILITIES = (m2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | m2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | m2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | m2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                    | m2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                    | m2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                    | m2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT)
+    REFUSED_RESULT = m2.MAV_RESULT_TEMPORARILY_REJECTED
+    TEXT_NOT_READY = "Arming denied: position estimate not ready"
+    TEXT_NOT_LANDED = "Arming denied: vehicle not landed"
+    TEXT_NOT_LEVEL = "Arming denied: vehicle not level"
+    DISARM_IN_AIR_TEXT = "Disarming denied: not landed (force with 21196)"
+    SIGNING_LOCKED_WHEN_ARMED = True
+
+    def _init_mode(self) -> None:
+        self.mode = HOLD
+        self.sp_first_t = -1.0  # start of the current unbroken setpoint stream
+        self.sp_last_t = -1e9
+        self.pending: Setpoint | None = None  # latest setpoint, used when OFFBOARD engages
+
+    def mode_name(self, mode: int) -> str:
+        return MODE_NAMES.get(mode, hex(mode))
+
+    def on_param_changed(self, name: str) -> None:
+        if name == "MAV_SYS_ID":
+            self.set_sysid(int(self.params.get("MAV_SYS_ID")))
+
+    def heartbeat_fields(self) -> tuple[int, int, int]:
+        base = m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        main = (self.mode >> 16) & 0xFF
+        if self.mode in AUTO_MODES:
+            base |= m2.MAV_MODE_FLAG_AUTO_ENABLED | m2.MAV_MODE_FLAG_STABILIZE_ENABLED \
+                | m2.MAV_MODE_FLAG_GUIDED_ENABLED
+        else:
+            base |= m2.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | m2.MAV_MODE_FLAG_STABILIZE_ENABLED
+            if main == POSCTL:
+                base |= m2.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= m2.MAV_MODE_FLAG_SAFETY_ARMED
+        status = m2.MAV_STATE_ACTIVE if self.armed else m2.MAV_STATE_STANDBY
+        return base, self.mode, status
+
+    # ------------------------------------------------------------------ limits
+    def land_speed_m_s(self, height_m: float) -> float:
+        p = self.params.get
+        return p("MPC_Z_V_AUTO_DN") if height_m > p("MPC_LAND_ALT1") else p("MPC_LAND_SPEED")
+
+    def rtl_profile(self) -> tuple[float, float, float, float]:
+        p = self.params.get
+        return p("RTL_RETURN_ALT"), p("MPC_Z_V_AUTO_UP"), p("MPC_XY_CRUISE"), p("RTL_LAND_DELAY")
+
+    def manual_limits(self) -> tuple[float, float, float, float, float]:
+        p = self.params.get
+        return (p("MPC_VEL_MANUAL"), p("MPC_Z_VEL_MAX_UP"), p("MPC_Z_VEL_MAX_DN"),
+                math.radians(p("MPC_MAN_Y_MAX")), math.radians(p("MPC_MAN_TILT_MAX")))
+
+    def manual_valid(self) -> bool:
+        return self.manual is not None and self.t - self.manual_t <= self.params.get("COM_RC_LOSS_T")
+
+    def offboard_ready(self) -> bool:
+        return (self.sp_first_t >= 0.0 and self.t - self.sp_last_t <= OFFBOARD_GAP_S
+                and self.sp_last_t - self.sp_first_t >= OFFBOARD_PRIMING_S)
+
+    # ------------------------------------------------------------------ arming
+    def mode_arming_refusal(self) -> str | None:
+        if self.mode in (RTL, LAND, MISSION):
+            return f"Arming denied: not possible in {MODE_NAMES[self.mode]}"
+        if self.mode in MANUAL_MODES and not self.manual_valid():
+            return "Arming denied: manual control lost"
+        if self.mode in MANUAL_MODES and self.sticks()[2] > 0.2 and (self.mode >> 16) in (MANUAL, STABILIZED):
+            return "Arming denied: throttle above center"
+        if self.mode == OFFBOARD and not self.offboard_ready():
+            return "Arming denied: offboard setpoints not streaming"
+        return None
+
+    def on_armed(self) -> None:
+        if self.mode == TAKEOFF:
+            self._begin_takeoff(self._takeoff_height)
+
+    def on_landed(self) -> None:
+        self.go_ground()
+
+    # ------------------------------------------------------------------ modes
+    def set_mode(self, mode: int) -> str | None:
+        name = MODE_NAMES.get(mode)
+        if name is None:
+            return f"Switching to mode {hex(mode)} is not supported"
+        if mode == MISSION:
+            return "Switching to Mission is currently not available: no mission"
+        if self.t < self.ready_delay_s and mode not in (px4_mode(MANUAL), px4_mode(STABILIZED)):
+            return f"Switching to {name} is currently not available: no position estimate"
+        if mode in MANUAL_MODES and not self.manual_valid():
+            return f"Switching to {name} is currently not available: no manual control"
+        if mode == OFFBOARD and not self.offboard_ready():
+            return "Switching to Offboard is currently not available: no setpoint stream"
+        if mode == self.mode:
+            return None
+        self._enter(mode)
+        return None
+
+    def _enter(self, mode: int, reason: str | None = None) -> None:
+        old = self.mode
+        self.mode = mode
+        self.phase = ""
+        self.setpoint = None
+        if mode == HOLD:
+            self.go_hold()
+        elif mode == RTL:
+            self.start_rtl()
+        elif mode == LAND:
+            self.start_land()
+        elif mode == OFFBOARD:
+            if self.pending is not None:
+                self._offboard_apply(self.pending)
+        elif mode == TAKEOFF:
+            pass
+        else:
+            self.behaviour = "manual"
+            self.carrot = None
+            if not self.in_air:
+                self.go_ground()
+        self.heartbeat_now()
+        detail = {"from": MODE_NAMES.get(old, hex(old)), "to": MODE_NAMES[mode]}
+        if reason:
+            detail["reason"] = reason
+        self.event("mode", detail)
+
+    def cmd_do_set_mode(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
+        if not (int(p[0]) & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or not (math.isfinite(p[1])
+                                                                        and math.isfinite(p[2])):
+            self.refuse("mode", "Set mode: only custom modes (base_mode bit 1) are supported")
+            return m2.MAV_RESULT_UNSUPPORTED
+        main, sub = int(p[1]), int(p[2])
+        mode = px4_mode(main, sub if main == AUTO else 0)
+        why = self.set_mode(mode)
+        if why is not None:
+            self.refuse("mode", why)
+            return m2.MAV_RESULT_TEMPORARILY_REJECTED
+        return m2.MAV_RESULT_ACCEPTED
+
+    def on_SET_MODE(self, msg: Any, src: tuple[int, int]) -> None:
+        if msg.target_system not in (0, self.sysid):
+            return
+        main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+        result = self.cmd_do_set_mode([float(msg.base_mode), float(main), float(sub), 0, 0, 0, 0], src, None)
+        self.ack(m2.MAV_CMD_DO_SET_MODE, result, src)
+
+    def cmd_takeoff(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
+        min_h = self.params.get("MIS_TAKEOFF_ALT")
+        amsl = p[6]
+        if math.isnan(amsl):
+            height = min_h
+        elif not math.isfinite(amsl):
+            self.refuse("takeoff", "Takeoff denied: altitude not finite")
+            return m2.MAV_RESULT_DENIED
+        else:
+            height = amsl - self.home_geo[2]
+            if height < min_h:
+                self.statustext(f"Using minimum takeoff altitude: {min_h:.2f} m", m2.MAV_SEVERITY_INFO)
+                height = min_h
+        if height > 1000.0:
+            self.refuse("takeoff", f"Takeoff denied: {height:.0f} m above home is too high")
+            return m2.MAV_RESULT_DENIED
+        if self.t < self.ready_delay_s:
+            self.refuse("takeoff", "Takeoff denied: no position estimate")
+            return m2.MAV_RESULT_TEMPORARILY_REJECTED
+        self._takeoff_height = height
+        if self.mode != TAKEOFF:
+            self._enter(TAKEOFF)
+        if self.armed:
+            self._begin_takeoff(height)
+        return m2.MAV_RESULT_ACCEPTED
+
+    _takeoff_height = 2.5
+
+    def _begin_takeoff(self, height: float) -> None:
+        self.start_takeoff(height, self.params.get("MPC_TKO_SPEED"))
+
+    def on_takeoff_complete(self) -> None:
+        self._enter(HOLD)
+
+    def cmd_land(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
+        why = self.set_mode(LAND)
+        if why is not None:
+            self.refuse("land", why)
+            return m2.MAV_RESULT_TEMPORARILY_REJECTED
+        return m2.MAV_RESULT_ACCEPTED
+
+    def cmd_rtl(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
+        why = self.set_mode(RTL)
+        if why is not None:
+            self.refuse("rtl", why)
+            return m2.MAV_RESULT_TEMPORARILY_REJECTED
+        return m2.MAV_RESULT_ACCEPTED
+
+    def cmd_reposition(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
+        if not (self.armed and self.in_air):
+            self.refuse("reposition", "Reposition denied: not flying")
+            return m2.MAV_RESULT_TEMPORARILY_REJECTED
+        goal = self.reposition_goal(p, frame, relative_alt_default=False)
+        if goal is None:
+            self.refuse("reposition", "Reposition denied: invalid location")
+            return m2.MAV_RESULT_DENIED
+        if self.mode != HOLD:
+            self._enter(HOLD, reason="reposition")
+        g = self.params.get
+        vz = g("MPC_Z_V_AUTO_DN") if goal[2] > self.pos[2] else g("MPC_Z_V_AUTO_UP")
+        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else g("MPC_XY_CRUISE")
+        self.go_carrot(goal, speed, vz, "goto")
+        if math.isfinite(p[3]):
+            self.carrot_yaw = math.radians(p[3])
+        return m2.MAV_RESULT_ACCEPTED
+
+    COMMANDS = dict(Autopilot.COMMANDS)
+    COMMANDS.update({
+        m2.MAV_CMD_DO_REPOSITION: cmd_reposition,
+        m2.MAV_CMD_DO_SET_MODE: cmd_do_set_mode,
+        m2.MAV_CMD_NAV_TAKEOFF: cmd_takeoff,
+        m2.MAV_CMD_NAV_LAND: cmd_land,
+        m2.MAV_CMD_NAV_RETURN_TO_LAUNCH: cmd_rtl,
+    })
+
+    # ------------------------------------------------------------------ setpoints
+    def on_SET_POSITION_TARGET_LOCAL_NED(self, msg: Any, src: tuple[int, int]) -> None:
+        if not self.for_me(msg.target_system, msg.target_component):
+            return
+        self.counters["setpoints"] += 1
+        frame = msg.coordinate_frame
+        if frame not in (m2.MAV_FRAME_LOCAL_NED, m2.MAV_FRAME_BODY_NED):
+            self._refuse_setpoint(f"frame {frame} not supported (use 1 or 8)")
+            return
+        yaw0 = self.yaw if self.state is not None else 0.0
+        if frame == m2.MAV_FRAME_BODY_NED:
+            pn, pe = yaw_to_ned(msg.x, msg.y, yaw0)
+            here = self.pos if self.state is not None else self.home_ned
+            pos = [here[0] + pn, here[1] + pe, here[2] + msg.z]
+            vel = list(yaw_to_ned(msg.vx, msg.vy, yaw0)) + [msg.vz]
+            acc = list(yaw_to_ned(msg.afx, msg.afy, yaw0)) + [msg.afz]
+        else:
+            h = self.home_ned
+            pos = [h[0] + msg.x, h[1] + msg.y, h[2] + msg.z]
+            vel = [msg.vx, msg.vy, msg.vz]
+            acc = [msg.afx, msg.afy, msg.afz]
+        self._setpoint(msg.type_mask, pos, vel, acc, msg.yaw, msg.yaw_rate)
+
+    def on_SET_POSITION_TARGET_GLOBAL_INT(self, msg: Any, src: tuple[int, int]) -> None:
+        if not self.for_me(msg.target_system, msg.target_component):
+            return
+        self.counters["setpoints"] += 1
+        frame = msg.coordinate_frame
+        if frame == m2.MAV_FRAME_GLOBAL_INT:
+            alt = msg.alt
+        elif frame == m2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
+            alt = msg.alt + self.home_geo[2]
+        else:
+            self._refuse_setpoint(f"frame {frame} not supported (use 5 or 6)")
+            return
+        pos = self.geodetic_to_ned(msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt)
+        self._setpoint(msg.type_mask, pos, [msg.vx, msg.vy, msg.vz], [msg.afx, msg.afy, msg.afz], msg.yaw,
+                       msg.yaw_rate)
+
+    def _setpoint(self, mask: int, pos: list[float], vel: list[float], acc: list[float], yaw: float,
+                  yaw_rate: float) -> None:
+        use_pos, use_vel, use_acc, use_yaw, use_rate, force = self.decode_mask(mask)
+        if force or not (use_pos or use_vel or use_acc):
+            self._refuse_setpoint(f"type_mask {mask} not supported")
+            return
+        p = pos if use_pos else None
+        v = vel if use_vel else None
+        a = acc if use_acc else None
+        y = yaw if use_yaw else None
+        r = yaw_rate if (use_rate and not use_yaw) else None
+        why = self._check_setpoint(p, v, a, y, r)
+        if why is not None:
+            self._refuse_setpoint(why)
+            return
+        kind = "posvel" if (p is not None and v is not None) else "pos" if p is not None else \
+            "vel" if v is not None else "acc"
+        sp = Setpoint(kind, p, v, a, y, r, self.t)
+        if self.t - self.sp_last_t > OFFBOARD_GAP_S:
+            self.sp_first_t = self.t
+        self.sp_last_t = self.t
+        self.pending = sp
+        if self.mode == OFFBOARD:
+            self._offboard_apply(sp)
+
+    def _offboard_apply(self, sp: Setpoint) -> None:
+        if not self.in_air:
+            climbs = (sp.vel is not None and sp.vel[2] < -0.2) or \
+                (sp.pos is not None and sp.pos[2] < self.pos[2] - 0.3) or \
+                (sp.acc is not None and sp.acc[2] < -0.5)
+            if not climbs or not self.armed:
+                self.setpoint = sp  # kept; the vehicle stays on the ground
+                if self.behaviour != "ground":
+                    self.go_ground()
+                return
+        self.use_setpoint(sp)
+
+    # ------------------------------------------------------------------ the tick
+    def _tick_mode(self, dt: float) -> None:
+        p = self.params.get
+        if self.manual is not None and not self.manual_valid():
+            self.manual = None
+            self.event("manual_control_timeout", None)
+            if self.mode in MANUAL_MODES and self.in_air:
+                act = int(p("NAV_RCL_ACT"))
+                target = {1: HOLD, 2: RTL, 3: LAND}[act]
+                self.statustext("Failsafe: manual control lost", m2.MAV_SEVERITY_CRITICAL)
+                self._enter(target, reason="manual control lost")
+        self._auto_disarm(p("COM_DISARM_PRFLT"), p("COM_DISARM_LAND"))
+        if self.state is None:
+            return
+        mode = self.mode
+        if mode == OFFBOARD and self.t - self.sp_last_t > p("COM_OF_LOSS_T"):
+            self.statustext("Failsafe: offboard setpoints lost, holding", m2.MAV_SEVERITY_CRITICAL)
+            self.event("setpoint_timeout", {"kind": "offboard", "age_s": round(self.t - self.sp_last_t, 3)})
+            self._enter(HOLD, reason="offboard loss")
+            return
+        if not self.armed:
+            if self.behaviour != "ground":
+                self.go_ground()
+            return
+        main = (mode >> 16) & 0xFF
+        if mode in MANUAL_MODES:
+            if main == POSCTL:
+                self._tick_manual_vel(dt)
+            else:
+                self._tick_manual_att(dt, direct_thrust=main in (MANUAL, STABILIZED))
+            return
+        b = self.behaviour
+        if mode == OFFBOARD and self.setpoint is not None and b == "ground" and self.in_air is False:
+            self._offboard_apply(self.setpoint)
+            b = self.behaviour
+        if b == "carrot":
+            self._tick_carrot(dt)
+        elif b == "setpoint":
+            self._tick_setpoint(dt)
+        elif b == "ground" and self.in_air:
+            self.go_hold()
+        elif b == "hold" and not self.in_air:
+            self.go_ground()

@@ -1,0 +1,113 @@
+"""``formation sim``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM.
+
+The only place in ``sim/`` that reads a scenario config (``--world``): it is loaded with
+:func:`formation.config.load_scenario` and turned into a :class:`sim.world.World` here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+from typing import Any
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--count", type=int, default=None,
+                        help="number of vehicles (default: the --world scenario's count, else 1)")
+    parser.add_argument("--base-port", type=int, default=14540,
+                        help="vehicle i listens on UDP 127.0.0.1:BASE_PORT+i (default 14540)")
+    parser.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                        help="which autopilot to emulate (default ardupilot)")
+    parser.add_argument("--world", metavar="CONFIG", default=None,
+                        help="scenario YAML: origin, start positions, obstacles, floor")
+    parser.add_argument("--speedup", type=float, default=1.0,
+                        help="simulated seconds per wall-clock second (default 1; < 1 allowed)")
+    parser.add_argument("--seed", type=int, default=0, help="seed for wind gusts and sensor noise")
+    parser.add_argument("--log", metavar="DIR", default=None,
+                        help="write DIR/trajectory.csv and DIR/events.jsonl")
+    parser.add_argument("--out", metavar="URL", action="append", default=[],
+                        help="also send every vehicle's packets to udpout:HOST:PORT (repeatable)")
+    parser.add_argument("--vehicle-file", metavar="YAML", default=None,
+                        help="vehicle parameter file (default: the paper's hector_quadrotor)")
+    parser.add_argument("--physics-hz", type=float, default=1000.0, help="physics rate (default 1000)")
+    parser.add_argument("--ready-delay", type=float, default=2.0,
+                        help="simulated seconds after boot until GPS/EKF are ready to arm (default 2)")
+    parser.add_argument("--stream", choices=("auto", "on", "off"), default="auto",
+                        help="telemetry streams at boot: auto = off for ardupilot (like ArduCopter, "
+                             "streams only when asked), on for px4")
+    parser.add_argument("--gps-noise", type=float, default=0.0, metavar="SIGMA_M",
+                        help="white noise on reported positions, metres (default 0)")
+    parser.add_argument("--gps-quantum", type=float, default=0.0, metavar="STEP_M",
+                        help="round reported positions to this step, metres (default 0: off)")
+
+
+def _fail(msg: str) -> int:
+    print(f"formation sim: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def build_server(args: argparse.Namespace) -> Any:
+    """The SimServer the arguments describe (raises ValueError with a readable message)."""
+    from sim.autopilot import TelemetryNoise
+    from sim.params import load_vehicle_params
+    from sim.server import SimServer
+    from sim.world import World, default_world, world_from_scenario
+
+    count = args.count
+    if count is not None and not 1 <= count <= 254:
+        raise ValueError(f"--count must be in 1..254, got {count}")
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise ValueError(f"--speedup must be > 0, got {args.speedup}")
+    if args.world is not None:
+        from formation.config import load_scenario
+
+        world = world_from_scenario(load_scenario(args.world))
+        if count is not None and count != world.count:
+            if count > world.count:
+                raise ValueError(f"--count {count} but {args.world} places {world.count} vehicles")
+            world = World(world.origin_lat_deg, world.origin_lon_deg, world.origin_alt_m,
+                          world.ground_enu_m[:count], world.obstacles_enu_m, world.obstacle_radii_m,
+                          world.floor_z_m)
+    else:
+        world = default_world(count if count is not None else 1)
+    params = load_vehicle_params(args.vehicle_file) if args.vehicle_file else None
+    noise = TelemetryNoise(position_sigma_m=args.gps_noise, position_quantum_m=args.gps_quantum)
+    stream = {"auto": None, "on": True, "off": False}[args.stream]
+    if not (math.isfinite(args.ready_delay) and args.ready_delay >= 0):
+        raise ValueError(f"--ready-delay must be >= 0, got {args.ready_delay}")
+    return SimServer(world, autopilot=args.autopilot, base_port=args.base_port, speedup=args.speedup,
+                     seed=args.seed, log_dir=args.log, outs=args.out, params=params,
+                     physics_hz=args.physics_hz, ready_delay_s=args.ready_delay, stream_on_boot=stream,
+                     noise=noise)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim.server import SimError
+
+    try:
+        server = build_server(args)
+        server.open()
+    except (ValueError, SimError, OSError) as exc:
+        return _fail(str(exc))
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    print(server.table(), flush=True)
+    print(f"formation sim: {server.n} vehicle(s), {args.autopilot}, speedup {args.speedup:g}; "
+          "Ctrl-C to stop", flush=True)
+    try:
+        server.run(stop)
+    finally:
+        server.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    st = server.stats
+    print(f"formation sim: stopped at t = {server.t_s:.2f} s simulated ({st['wall_s']:.1f} s wall, "
+          f"{st['rx_messages']} messages in, {st['tx_datagrams']} datagrams out)", flush=True)
+    return 0
