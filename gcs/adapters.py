@@ -1,0 +1,262 @@
+"""One strategy class per autopilot: modes, arming, take-off, landing and the velocity setpoint.
+
+Both share one interface (:class:`Autopilot`), so the mission code never tests for a flavour.
+Mode changes are confirmed by the next heartbeats' ``custom_mode`` and arming by bit 128 of
+``base_mode``; timeouts of those confirmations run in the vehicle's clock.
+
+Velocity setpoints go as SET_POSITION_TARGET_LOCAL_NED in the heading frame (eq. 21: rotated by
+yaw only; forward, right, down) with mask 1479 = velocity + yaw rate, yaw rate 0: the formation
+keeps a constant heading instead of turning the nose into the direction of travel.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.commands import Commander, CommandError
+from gcs.vehicle import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, VehicleState
+
+log = logging.getLogger("gcs.adapters")
+
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+ARM_FORCE_MAGIC = 21196
+
+MASK_VELOCITY_YAW_RATE = 1479  # 0x05C7: ignore position, acceleration and yaw; use velocity + yaw rate
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+
+EKF_REQUIRED = 1 | 2 | 16 | 512  # attitude, horizontal velocity, absolute position, predicted position
+
+
+class VehicleTimeoutError(TimeoutError):
+    """A vehicle did not reach a state within a timeout (vehicle clock)."""
+
+    def __init__(self, vehicle: int, what: str, timeout_s: float, detail: str = "") -> None:
+        self.vehicle = vehicle
+        self.what = what
+        super().__init__(f"vehicle {vehicle}: {what} not reached within {timeout_s:g} s"
+                         + (f" ({detail})" if detail else ""))
+
+
+async def wait_until(v: VehicleState, cond: Callable[[], bool], timeout_s: float, what: str,
+                     detail: Callable[[], str] | None = None, poll_wall_s: float = 0.005) -> None:
+    """Wait until ``cond()`` holds; ``timeout_s`` counts in the vehicle's clock (which the ground
+    station extrapolates when packets stop, so a silent vehicle still times out)."""
+    start = v.clock.now_s()
+    wall0 = asyncio.get_running_loop().time()
+    while not cond():
+        elapsed = v.clock.now_s() - start if v.clock.valid else asyncio.get_running_loop().time() - wall0
+        if elapsed > timeout_s:
+            raise VehicleTimeoutError(v.sysid, what, timeout_s, detail() if detail else "")
+        await asyncio.sleep(poll_wall_s)
+
+
+class Autopilot:
+    """Interface and the parts both autopilots share."""
+
+    name = "generic"
+    offboard_mode_name = "?"
+    velocity_frame = MAV_FRAME_BODY_NED
+    mode_before_arm = True  # switch to the offboard mode before arming (ArduPilot GUIDED)
+    prestream_s = 0.0  # setpoints that must stream before switching to the offboard mode
+    confirm_s = 3.0  # vehicle seconds to see a mode/arm change in the heartbeat
+
+    def __init__(self, commander: Commander) -> None:
+        self.commander = commander
+
+    # -- modes --------------------------------------------------------------------------------
+    def mode_name(self, v: VehicleState) -> str:
+        raise NotImplementedError
+
+    def in_offboard(self, v: VehicleState) -> bool:
+        raise NotImplementedError
+
+    def in_land(self, v: VehicleState) -> bool:
+        raise NotImplementedError
+
+    async def set_offboard(self, v: VehicleState) -> None:
+        raise NotImplementedError
+
+    async def land(self, v: VehicleState) -> None:
+        raise NotImplementedError
+
+    async def _set_mode(self, v: VehicleState, params: tuple[float, ...], check: Callable[[], bool],
+                        name: str) -> None:
+        await self.commander.command(v.link, v.sysid, MAV_CMD_DO_SET_MODE, params)
+        await wait_until(v, check, self.confirm_s, f"mode {name} in heartbeat",
+                         lambda: f"heartbeat mode is {self.mode_name(v)}")
+
+    # -- arming -------------------------------------------------------------------------------
+    async def arm(self, v: VehicleState) -> None:
+        await self.commander.command(v.link, v.sysid, MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+        await wait_until(v, lambda: v.armed, self.confirm_s, "armed (base_mode bit 128)")
+
+    async def disarm(self, v: VehicleState, force: bool = False) -> None:
+        if not v.armed:
+            return
+        await self.commander.command(v.link, v.sysid, MAV_CMD_COMPONENT_ARM_DISARM,
+                                     (0, ARM_FORCE_MAGIC if force else 0))
+        await wait_until(v, lambda: not v.armed, self.confirm_s, "disarmed (base_mode bit 128)")
+
+    async def takeoff(self, v: VehicleState, altitude_m: float) -> None:
+        raise NotImplementedError
+
+    # -- telemetry and readiness --------------------------------------------------------------
+    def telemetry(self, rate_hz: float, local: bool) -> dict[str, float]:
+        """Message name -> rate (Hz) this ground station needs."""
+        fast = max(rate_hz, 10.0)
+        out = {"GLOBAL_POSITION_INT": fast, "ATTITUDE": fast, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0,
+               "EXTENDED_SYS_STATE": 2.0}
+        if local:
+            out["LOCAL_POSITION_NED"] = fast
+        return out
+
+    optional_telemetry: frozenset[str] = frozenset()
+
+    async def request_telemetry(self, v: VehicleState, rate_hz: float, local: bool) -> list[str]:
+        """SET_MESSAGE_INTERVAL for each message; returns the optional ones the vehicle refused."""
+        refused: list[str] = []
+        for name, hz in self.telemetry(rate_hz, local).items():
+            msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
+            try:
+                await self.commander.command(v.link, v.sysid, MAV_CMD_SET_MESSAGE_INTERVAL,
+                                             (msg_id, 1e6 / hz))
+            except CommandError as exc:
+                if name in self.optional_telemetry and exc.result is not None:
+                    refused.append(name)
+                    continue
+                raise
+        return refused
+
+    def readiness(self, v: VehicleState, need_ekf: bool) -> list[str]:
+        """What still keeps the vehicle from being ready to arm (empty = ready)."""
+        missing = []
+        if v.position_enu is None:
+            missing.append("no position")
+        if v.yaw_ned_rad is None:
+            missing.append("no attitude")
+        if not v.gps_ok:
+            missing.append(f"GPS fix type {v.gps_fix_type} < 3")
+        if not v.prearm_ok:
+            missing.append("pre-arm checks not passed (SYS_STATUS)")
+        if need_ekf and (v.ekf_flags is None or v.ekf_flags & EKF_REQUIRED != EKF_REQUIRED):
+            missing.append(f"EKF flags {v.ekf_flags} lack {EKF_REQUIRED}")
+        return missing
+
+    # -- setpoints ----------------------------------------------------------------------------
+    def velocity_message(self, v: VehicleState, v_frd: np.ndarray, time_boot_ms: int) -> Any:
+        return mavlink2.MAVLink_set_position_target_local_ned_message(
+            time_boot_ms & 0xFFFFFFFF, v.sysid, 1, self.velocity_frame, MASK_VELOCITY_YAW_RATE,
+            0.0, 0.0, 0.0, float(v_frd[0]), float(v_frd[1]), float(v_frd[2]), 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+class ArduPilot(Autopilot):
+    """ArduCopter: GUIDED (4) before arming, NAV_TAKEOFF right after arming, LAND (9)."""
+
+    name = "ardupilot"
+    offboard_mode_name = "GUIDED"
+    velocity_frame = MAV_FRAME_BODY_OFFSET_NED
+    GUIDED = 4
+    LAND = 9
+    MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
+             16: "POSHOLD", 17: "BRAKE"}
+    optional_telemetry = frozenset({"EKF_STATUS_REPORT"})
+
+    def mode_name(self, v: VehicleState) -> str:
+        return self.MODES.get(v.custom_mode, f"MODE_{v.custom_mode}")
+
+    def in_offboard(self, v: VehicleState) -> bool:
+        return v.custom_mode == self.GUIDED
+
+    def in_land(self, v: VehicleState) -> bool:
+        return v.custom_mode == self.LAND
+
+    def telemetry(self, rate_hz: float, local: bool) -> dict[str, float]:
+        out = super().telemetry(rate_hz, local)
+        out["EKF_STATUS_REPORT"] = 2.0
+        return out
+
+    async def set_offboard(self, v: VehicleState) -> None:
+        await self._set_mode(v, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.GUIDED),
+                             lambda: self.in_offboard(v), "GUIDED")
+
+    async def land(self, v: VehicleState) -> None:
+        await self._set_mode(v, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.LAND), lambda: self.in_land(v), "LAND")
+
+    async def takeoff(self, v: VehicleState, altitude_m: float) -> None:
+        # ArduCopter in GUIDED: param7 is the altitude above home
+        await self.commander.command(v.link, v.sysid, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m))
+
+
+class PX4(Autopilot):
+    """PX4: arm, NAV_TAKEOFF (AUTO.TAKEOFF), then stream setpoints and switch to OFFBOARD."""
+
+    name = "px4"
+    offboard_mode_name = "OFFBOARD"
+    velocity_frame = MAV_FRAME_BODY_NED
+    mode_before_arm = False
+    prestream_s = 1.0
+    OFFBOARD = 6
+    AUTO = 4
+    AUTO_LAND = 6
+    MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
+    AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+
+    @staticmethod
+    def _main_sub(v: VehicleState) -> tuple[int, int]:
+        return (v.custom_mode >> 16) & 0xFF, (v.custom_mode >> 24) & 0xFF
+
+    def mode_name(self, v: VehicleState) -> str:
+        main, sub = self._main_sub(v)
+        name = self.MAIN.get(main, f"MAIN_{main}")
+        if main == self.AUTO:
+            name += "." + self.AUTO_SUB.get(sub, f"SUB_{sub}")
+        return name
+
+    def in_offboard(self, v: VehicleState) -> bool:
+        return self._main_sub(v)[0] == self.OFFBOARD
+
+    def in_land(self, v: VehicleState) -> bool:
+        return self._main_sub(v) == (self.AUTO, self.AUTO_LAND)
+
+    async def set_offboard(self, v: VehicleState) -> None:
+        await self._set_mode(v, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.OFFBOARD, 0),
+                             lambda: self.in_offboard(v), "OFFBOARD")
+
+    async def land(self, v: VehicleState) -> None:
+        await self._set_mode(v, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.AUTO, self.AUTO_LAND),
+                             lambda: self.in_land(v), "AUTO.LAND")
+
+    async def takeoff(self, v: VehicleState, altitude_m: float) -> None:
+        # PX4: param7 is AMSL; NaN yaw/lat/lon keep the current ones
+        if v.position_enu is None:
+            raise VehicleTimeoutError(v.sysid, "position before take-off", 0.0)
+        amsl = v.plane.alt0_m + float(v.position_enu[2]) + altitude_m
+        nan = math.nan
+        await self.commander.command(v.link, v.sysid, MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, nan, nan, nan, amsl))
+
+
+ADAPTERS: dict[str, type[Autopilot]] = {"ardupilot": ArduPilot, "px4": PX4}
+
+
+def adapter_for(autopilot_id: int | None, choice: str, commander: Commander) -> Autopilot:
+    """The strategy for ``--autopilot`` (``auto`` picks it from the heartbeat's autopilot field)."""
+    if choice != "auto":
+        return ADAPTERS[choice](commander)
+    if autopilot_id == MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ArduPilot(commander)
+    if autopilot_id == MAV_AUTOPILOT_PX4:
+        return PX4(commander)
+    raise ValueError(f"cannot pick an autopilot strategy for MAV_AUTOPILOT {autopilot_id}; "
+                     f"use --autopilot ardupilot or px4")

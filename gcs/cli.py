@@ -1,0 +1,110 @@
+"""``formation gcs CONFIG``: fly the formation over MAVLink.
+
+Exit codes: 0 mission complete and every vehicle landed and disarmed; 1 mission aborted (safety or
+a failed command) and every vehicle landed; 2 bad arguments or scenario; 3 could not start (links,
+missing or duplicate vehicles, not ready; nothing flew); 4 some vehicle not confirmed landed and
+disarmed; 130 stopped by Ctrl-C / SIGTERM after landing everything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="scenario YAML (configs/scenario1.yaml)")
+    p.add_argument("--vehicle", action="append", default=None, metavar="URL",
+                   help="vehicle link, repeatable, in formation order (udpout:H:P, udpin:H:P, tcp:H:P, "
+                        "DEVICE,BAUD); default: vehicles.links of the config, else udpout:127.0.0.1:14540+i")
+    p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto",
+                   help="autopilot strategy (auto: from each vehicle's heartbeat)")
+    p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL",
+                   help="where MANUAL_CONTROL arrives (default udpin:127.0.0.1:14600; 'none' to disable)")
+    p.add_argument("--forward", action="append", default=[], metavar="URL",
+                   help="relay the swarm to a GCS user interface, e.g. udpout:127.0.0.1:14550 (repeatable)")
+    p.add_argument("--out", default=None, metavar="DIR", help="run directory (tlog, CSVs, events, summary)")
+    p.add_argument("--gcs-sysid", type=int, default=255, help="this ground station's MAVLink system id")
+    p.add_argument("--allow-sender", type=int, action="append", default=None, metavar="SYSID",
+                   help="system ids allowed to send MANUAL_CONTROL (repeatable; default 255)")
+    p.add_argument("--discover-timeout", type=float, default=30.0, metavar="S",
+                   help="wall seconds to wait for every vehicle's first heartbeat")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def run(args: argparse.Namespace) -> int:
+    from formation.config import ConfigError, load_scenario
+    from gcs.links import LinkError, parse_url
+    from gcs.mission import ExitCode
+
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if not 1 <= args.gcs_sysid <= 255:
+        print(f"formation gcs: --gcs-sysid must be in 1..255, got {args.gcs_sysid}", file=sys.stderr)
+        return ExitCode.USAGE
+    try:
+        scenario = load_scenario(args.config)
+    except ConfigError as exc:
+        print(f"formation gcs: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    n = scenario.n_vehicles
+    urls = args.vehicle or list(scenario.vehicles.links) or [f"udpout:127.0.0.1:{14540 + i}" for i in range(n)]
+    joystick = None if args.joystick.lower() == "none" else args.joystick
+    try:
+        for u in urls + args.forward + ([joystick] if joystick else []):
+            parse_url(u)
+    except LinkError as exc:
+        print(f"formation gcs: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    if len(set(urls)) != len(urls):
+        print(f"formation gcs: the same vehicle link is given twice: {urls}", file=sys.stderr)
+        return ExitCode.USAGE
+    try:
+        return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.out, args.gcs_sysid,
+                               tuple(args.allow_sender or (255,)), args.discover_timeout))
+    except LinkError as exc:
+        print(f"formation gcs: {exc}", file=sys.stderr)
+        return ExitCode.STARTUP
+
+
+async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str | None = None,
+              forward: list[str] | None = None, out: str | None = None, gcs_sysid: int = 255,
+              allowed_senders: tuple[int, ...] = (255,), discover_timeout_s: float = 30.0,
+              status: bool = True) -> int:
+    """Open everything, fly the mission, close everything; returns the exit code."""
+    from formation.build import controller_from_scenario
+    from gcs.commands import Commander
+    from gcs.human import HumanInput
+    from gcs.mission import Mission, MissionOptions
+    from gcs.rundir import RunDir, StatusLine
+    from gcs.station import GroundStation
+    from gcs.vehicle import TangentPlane
+
+    o = scenario.origin
+    h = scenario.human
+    run_dir = RunDir(out, scenario.path) if out else None
+    human = HumanInput(scenario.vehicles.system_ids[0], h.max_speed_m_s, h.frame, h.timeout_s, h.deadband,
+                       allowed_senders)
+    station = GroundStation(scenario.vehicles.system_ids, TangentPlane(o.latitude_deg, o.longitude_deg, o.altitude_m),
+                            gcs_sysid, scenario.vehicles.local_offsets_m if scenario.vehicles.position_source
+                            == "local" else None, human,
+                            Commander(scenario.gcs.command_timeout_s, scenario.gcs.command_retries),
+                            run_dir.tlog if run_dir else None)
+    mission = Mission(scenario, station, controller_from_scenario(scenario), run_dir,
+                      MissionOptions(autopilot=autopilot, discover_timeout_s=discover_timeout_s),
+                      StatusLine() if status else None)
+    station.event = mission.event
+    try:
+        await station.open_vehicle_links(urls)
+        if joystick:
+            await station.open_joystick(joystick)
+        for f in forward or []:
+            await station.open_forward(f)
+        station.start_heartbeat()
+        return await mission.run()
+    finally:
+        station.close()
+        if run_dir is not None:
+            run_dir.close()

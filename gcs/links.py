@@ -1,0 +1,342 @@
+"""MAVLink links: pymavlink-style URLs -> non-blocking asyncio transports.
+
+Supported URLs (the same spellings as pymavlink / MAVProxy):
+
+- ``udpin:HOST:PORT``   bind and listen; replies go to the last peer that sent us a packet.
+- ``udpout:HOST:PORT``  send to a fixed address (the vehicle answers whoever contacts it).
+- ``tcp:HOST:PORT``     connect as a client (ArduPilot SITL serves TCP 5760 + 10 N).
+- ``serial:DEVICE:BAUD``, ``DEVICE:BAUD`` or ``DEVICE,BAUD`` (e.g. ``/dev/ttyUSB0,57600``).
+
+Each link owns its own pymavlink ``MAVLink`` codec object (MAVLink 2, its own sequence numbers and
+parser state): nothing depends on pymavlink's module-global dialect selection. Receiving is driven
+by the event loop's reader for the link's file descriptor (one per link, never blocking); every
+decoded message is handed to ``on_message(link, msg)``. A handler's exception is logged and counted,
+and the link keeps running.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import socket
+import termios
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+log = logging.getLogger("gcs.links")
+
+MAV_COMP_ID_MISSIONPLANNER = 190
+UDP_RCVBUF_BYTES = 8 * 1024 * 1024  # absorbs bursts from many vehicles while the loop is busy
+
+MessageHandler = Callable[["Link", Any], None]
+
+
+class LinkError(OSError):
+    """A link URL that cannot be parsed or opened."""
+
+
+@dataclass(frozen=True)
+class LinkAddress:
+    kind: str  # "udpin", "udpout", "tcp", "serial"
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+
+
+def parse_url(url: str) -> LinkAddress:
+    """Parse a pymavlink-style URL; raises LinkError naming the URL and the problem."""
+    u = url.strip()
+    for kind in ("udpin", "udpout", "udp", "tcp"):
+        prefix = kind + ":"
+        if u.startswith(prefix):
+            rest = u[len(prefix):]
+            host, sep, port_s = rest.rpartition(":")
+            if not sep or not host:
+                raise LinkError(f"{url!r}: expected {kind}:HOST:PORT")
+            try:
+                port = int(port_s)
+            except ValueError:
+                raise LinkError(f"{url!r}: port {port_s!r} is not an integer") from None
+            if not 0 < port < 65536:
+                raise LinkError(f"{url!r}: port {port} out of range 1..65535")
+            # pymavlink's bare "udp:" means listen
+            return LinkAddress("udpin" if kind == "udp" else kind, host=host, port=port)
+    rest = u[len("serial:"):] if u.startswith("serial:") else u
+    if rest.startswith("/") or rest.upper().startswith("COM"):
+        for sep in (",", ":"):
+            dev, s, baud_s = rest.rpartition(sep)
+            if s and dev:
+                try:
+                    baud = int(baud_s)
+                except ValueError:
+                    raise LinkError(f"{url!r}: baud rate {baud_s!r} is not an integer") from None
+                if baud not in _BAUDS:
+                    raise LinkError(f"{url!r}: unsupported baud rate {baud} "
+                                    f"(supported: {', '.join(map(str, sorted(_BAUDS)))})")
+                return LinkAddress("serial", device=dev, baud=baud)
+        raise LinkError(f"{url!r}: a serial device needs a baud rate, e.g. {rest},57600")
+    raise LinkError(f"{url!r}: unknown link type (use udpin:, udpout:, tcp: or DEVICE,BAUD)")
+
+
+_BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800,
+                                                   500000, 921600, 1000000, 1500000, 2000000)
+          if hasattr(termios, f"B{b}")}
+
+
+def new_codec(src_system: int, src_component: int = MAV_COMP_ID_MISSIONPLANNER) -> Any:
+    """A fresh MAVLink 2 codec (own sequence numbers and parser state)."""
+    mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    mav.robust_parsing = True  # garbage bytes become BAD_DATA instead of exceptions
+    return mav
+
+
+class Link:
+    """One MAVLink transport with its own codec. Use :func:`open_link` to create one."""
+
+    def __init__(self, url: str, address: LinkAddress, src_system: int,
+                 on_message: MessageHandler | None = None, tlog: Any | None = None) -> None:
+        self.url = url
+        self.address = address
+        self.mav = new_codec(src_system)
+        self.on_message = on_message
+        self.tlog = tlog
+        self.rx_messages = 0
+        self.rx_bytes = 0
+        self.rx_bad = 0
+        self.tx_messages = 0
+        self.tx_dropped = 0  # no peer yet (udpin before the first packet) or write failure
+        self.handler_errors = 0
+        self.closed = False
+        self._transport: Any = None
+        self._peer: tuple[str, int] | None = None
+        self._fd: int | None = None
+        self._out_buf = bytearray()
+
+    def __repr__(self) -> str:
+        return f"Link({self.url})"
+
+    # -- receive ------------------------------------------------------------------------------
+    def feed(self, data: bytes) -> None:
+        """Decode received bytes and dispatch every complete message."""
+        self.rx_bytes += len(data)
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception as exc:  # parser state is reset by pymavlink; keep going
+            self.rx_bad += 1
+            log.warning("%s: cannot parse %d bytes: %s", self.url, len(data), exc)
+            return
+        if not msgs:
+            return
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.rx_bad += 1
+                continue
+            self.rx_messages += 1
+            if self.tlog is not None:
+                self.tlog.write(msg.get_msgbuf())
+            if self.on_message is not None:
+                try:
+                    self.on_message(self, msg)
+                except Exception:
+                    self.handler_errors += 1
+                    log.exception("%s: handler failed on %s", self.url, msg.get_type())
+
+    # -- send ---------------------------------------------------------------------------------
+    def send(self, msg: Any) -> bytes:
+        """Pack ``msg`` with this link's codec (sequence, system id) and send it."""
+        buf = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send() would)
+        self.mav.total_packets_sent += 1
+        self.send_raw(buf)
+        return buf
+
+    def send_raw(self, buf: bytes) -> None:
+        """Send already-packed bytes (used to relay other systems' messages unchanged)."""
+        if self.closed:
+            self.tx_dropped += 1
+            return
+        if not self._write(buf):
+            self.tx_dropped += 1
+            return
+        self.tx_messages += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+
+    def _write(self, buf: bytes) -> bool:
+        kind = self.address.kind
+        try:
+            if kind == "udpout":
+                self._transport.sendto(buf)
+            elif kind == "udpin":
+                if self._peer is None:
+                    return False
+                self._transport.sendto(buf, self._peer)
+            elif kind == "tcp":
+                self._transport.write(buf)
+            else:
+                return self._serial_write(buf)
+        except OSError as exc:
+            log.debug("%s: send failed: %s", self.url, exc)
+            return False
+        return True
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        return self._peer
+
+    # -- serial -------------------------------------------------------------------------------
+    def _serial_write(self, buf: bytes) -> bool:
+        assert self._fd is not None
+        loop = asyncio.get_running_loop()
+        if self._out_buf:
+            self._out_buf += buf
+            return True
+        try:
+            n = os.write(self._fd, buf)
+        except BlockingIOError:
+            n = 0
+        if n < len(buf):
+            self._out_buf += buf[n:]
+            loop.add_writer(self._fd, self._serial_flush)
+        return True
+
+    def _serial_flush(self) -> None:
+        assert self._fd is not None
+        try:
+            n = os.write(self._fd, self._out_buf)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            log.warning("%s: write failed: %s", self.url, exc)
+            n = len(self._out_buf)
+        del self._out_buf[:n]
+        if not self._out_buf:
+            asyncio.get_running_loop().remove_writer(self._fd)
+
+    def _serial_read(self) -> None:
+        assert self._fd is not None
+        try:
+            data = os.read(self._fd, 65536)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            log.error("%s: read failed, closing: %s", self.url, exc)
+            self.close()
+            return
+        if data:
+            self.feed(data)
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        if self._transport is not None:
+            self._transport.close()
+        if self._fd is not None:
+            loop = asyncio.get_running_loop()
+            loop.remove_reader(self._fd)
+            loop.remove_writer(self._fd)
+            os.close(self._fd)
+            self._fd = None
+
+    def stats(self) -> dict[str, int]:
+        return {"rx_messages": self.rx_messages, "rx_bad": self.rx_bad, "rx_bytes": self.rx_bytes,
+                "tx_messages": self.tx_messages, "tx_dropped": self.tx_dropped,
+                "handler_errors": self.handler_errors}
+
+
+class _Datagram(asyncio.DatagramProtocol):
+    def __init__(self, link: Link) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.link.address.kind == "udpin":
+            self.link._peer = addr
+        self.link.feed(data)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable on udpout before the vehicle is up: expected, not fatal
+        log.debug("%s: %s", self.link.url, exc)
+
+
+class _Stream(asyncio.Protocol):
+    def __init__(self, link: Link) -> None:
+        self.link = link
+
+    def data_received(self, data: bytes) -> None:
+        self.link.feed(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.link.closed:
+            log.error("%s: connection lost: %s", self.link.url, exc or "closed by peer")
+            self.link.closed = True
+
+
+async def open_link(url: str, src_system: int = 255, on_message: MessageHandler | None = None,
+                    tlog: Any | None = None, connect_timeout_s: float = 10.0) -> Link:
+    """Open a link; raises LinkError (naming the URL) when it cannot be opened."""
+    addr = parse_url(url)
+    link = Link(url, addr, src_system, on_message, tlog)
+    loop = asyncio.get_running_loop()
+    try:
+        if addr.kind in ("udpin", "udpout"):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+            if addr.kind == "udpin":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((addr.host, addr.port))
+            else:
+                sock.connect((addr.host, addr.port))
+            sock.setblocking(False)
+            link._transport, _ = await loop.create_datagram_endpoint(lambda: _Datagram(link), sock=sock)
+        elif addr.kind == "tcp":
+            deadline = loop.time() + connect_timeout_s
+            while True:
+                try:
+                    link._transport, _ = await loop.create_connection(lambda: _Stream(link), addr.host,
+                                                                      addr.port)
+                    break
+                except OSError as exc:
+                    if loop.time() > deadline:
+                        raise LinkError(f"{url}: cannot connect within {connect_timeout_s} s: {exc}") from exc
+                    await asyncio.sleep(0.5)
+            sock = link._transport.get_extra_info("socket")
+            if sock is not None:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        else:
+            link._fd = _open_serial(addr.device, addr.baud)
+            loop.add_reader(link._fd, link._serial_read)
+    except LinkError:
+        raise
+    except OSError as exc:
+        raise LinkError(f"{url}: cannot open: {exc.strerror or exc}") from exc
+    log.info("link %s open", url)
+    return link
+
+
+def _open_serial(device: str, baud: int) -> int:
+    fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        attrs = termios.tcgetattr(fd)
+        iflag, oflag, cflag, lflag, _, _, cc = attrs
+        # raw 8N1: MAVLink is binary
+        iflag &= ~(termios.IGNBRK | termios.BRKINT | termios.PARMRK | termios.ISTRIP | termios.INLCR
+                   | termios.IGNCR | termios.ICRNL | termios.IXON | termios.IXOFF)
+        oflag &= ~termios.OPOST
+        lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
+        cflag &= ~(termios.CSIZE | termios.PARENB | termios.CSTOPB)
+        cflag |= termios.CS8 | termios.CREAD | termios.CLOCAL
+        cc[termios.VMIN] = 0
+        cc[termios.VTIME] = 0
+        speed = _BAUDS[baud]
+        termios.tcsetattr(fd, termios.TCSANOW, [iflag, oflag, cflag, lflag, speed, speed, cc])
+    except Exception:
+        os.close(fd)
+        raise
+    return fd

@@ -1,0 +1,71 @@
+"""The control loop's clock: ticks at ``rate_hz`` paced by the vehicles' clock (time_boot_ms).
+
+The reference is the leader's clock as the ground station estimates it (:class:`VehicleClock`:
+rate and offset fitted to its time_boot_ms stamps). A simulator at ``--speedup K`` runs that clock
+K times faster, so the loop ticks K times faster in wall time and the flight is the same. The tick
+times are exact multiples of 1/rate_hz in vehicle time; a tick that comes too late (the ground
+station could not keep up) is skipped and counted, and the next step gets the longer dt.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from gcs.vehicle import VehicleClock
+
+
+class Pacer:
+    def __init__(self, clock: VehicleClock, rate_hz: float) -> None:
+        if not 0 < rate_hz <= 1000:
+            raise ValueError(f"rate_hz must be in (0, 1000], got {rate_hz}")
+        self.clock = clock
+        self.dt_s = 1.0 / rate_hz
+        self._k: int | None = None
+        self.ticks = 0
+        self.skipped = 0
+
+    def now_s(self) -> float:
+        return self.clock.now_s()
+
+    async def sleep_until(self, t_s: float) -> float:
+        """Sleep until the vehicle clock reads ``t_s``; returns the reading."""
+        while True:
+            now = self.clock.now_s()
+            if now >= t_s:
+                return now
+            await asyncio.sleep(min((t_s - now) / max(self.clock.rate, 1e-3), 0.05))
+
+    async def next_tick(self) -> tuple[float, float]:
+        """Wait for the next tick; returns (tick time in vehicle seconds, dt since the previous tick)."""
+        if self._k is None:
+            self._k = math.ceil(self.clock.now_s() / self.dt_s)
+            prev = self._k - 1
+        else:
+            prev = self._k
+            self._k += 1
+        now = await self.sleep_until(self._k * self.dt_s)
+        late = int((now - self._k * self.dt_s) / self.dt_s)
+        if late > 0:
+            self.skipped += late
+            self._k += late
+        self.ticks += 1
+        return self._k * self.dt_s, (self._k - prev) * self.dt_s
+
+
+def saturate(v: np.ndarray, limit: float) -> np.ndarray:
+    """Row-wise speed limit of (n, 3) velocities."""
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(speed, 1e-12))
+
+
+def goto_velocity(positions: np.ndarray, targets: np.ndarray, gain_per_s: float, max_speed_m_s: float
+                  ) -> np.ndarray:
+    """Proportional approach to fixed positions (hover positions, hold points), speed-limited."""
+    return saturate(gain_per_s * (np.asarray(targets) - np.asarray(positions)), max_speed_m_s)
+
+
+TickFn = Callable[[float, float], None]

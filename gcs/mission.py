@@ -1,0 +1,595 @@
+"""The mission state machine of ``formation gcs``.
+
+connect -> telemetry -> health -> mode -> arm + take-off -> climb -> (PX4: pre-stream, OFFBOARD) ->
+hover at the initial positions -> PPC bounds at t = 0 -> engaged (waypoints) -> hold at the last ->
+land -> disarm. Every transition is logged with its reason.
+
+Any failure (a refused or unanswered command, a timeout, a safety decision, Ctrl-C / SIGTERM)
+takes every vehicle to a safe state: hold (keep streaming position-hold setpoints for a few
+seconds), then land all, wait until they are down, disarm. Setpoints are only ever sent by the
+control tick, so nothing streams once the ground station stops; the autopilots' own setpoint
+timeouts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T) then stop the vehicles.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import logging
+import math
+import signal
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from control.frames import world_to_heading_frd
+from gcs.adapters import Autopilot, VehicleTimeoutError, adapter_for, wait_until
+from gcs.commands import CommandError
+from gcs.loop import Pacer, goto_velocity
+from gcs.rundir import RunDir, StatusLine
+from gcs.station import GroundStation, StartupError
+from gcs.supervisor import Level, Supervisor, VehicleHealth
+from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState
+
+log = logging.getLogger("gcs.mission")
+
+
+class Phase(enum.Enum):
+    CONNECT = "connect"
+    TELEMETRY = "telemetry"
+    HEALTH = "health"
+    MODE = "mode"
+    ARM_TAKEOFF = "arm+takeoff"
+    CLIMB = "climb"
+    OFFBOARD = "offboard"
+    HOVER = "hover"
+    CHECK = "check"
+    ENGAGED = "engaged"
+    HOLD_LAST = "hold-last"
+    ABORT_HOLD = "abort-hold"
+    LAND = "land"
+    DISARM = "disarm"
+    DONE = "done"
+
+
+class ExitCode(enum.IntEnum):
+    OK = 0  # mission complete, every vehicle landed and disarmed
+    ABORTED = 1  # mission aborted (safety, command failure), every vehicle landed and disarmed
+    USAGE = 2  # bad arguments or scenario file
+    STARTUP = 3  # could not start (links, vehicles missing or duplicated, not ready): nothing flew
+    NOT_LANDED = 4  # some vehicle could not be confirmed landed and disarmed
+    INTERRUPTED = 130  # Ctrl-C / SIGTERM; every vehicle landed and disarmed
+
+
+class MissionAbort(Exception):
+    def __init__(self, level: Level, reason: str) -> None:
+        self.level = level
+        self.reason = reason
+        super().__init__(reason)
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    autopilot: str = "auto"  # auto | ardupilot | px4
+    discover_timeout_s: float = 30.0  # wall seconds for every vehicle's first heartbeat
+    hover_speed_m_s: float = 1.0  # speed limit while flying to the hover positions and holding
+    hover_gain_per_s: float = 0.8
+    hover_settle_s: float = 1.0  # all inside hover_tolerance_m for this long
+    hold_before_land_s: float = 3.0  # abort: hold this long, then land
+    climb_fraction: float = 0.8  # take-off counts as done at this fraction of the altitude
+    land_speed_m_s: float = 0.5  # for the landing timeout only
+    predict_ahead_ticks: float = 1.0  # latency compensation: positions predicted this many ticks ahead
+
+
+class Mission:
+    def __init__(self, scenario: Any, station: GroundStation, controller: Any, run_dir: RunDir | None = None,
+                 options: MissionOptions | None = None, status: StatusLine | None = None) -> None:
+        self.scenario = scenario
+        self.station = station
+        self.ctrl = controller
+        self.run_dir = run_dir
+        self.opt = options or MissionOptions()
+        self.status = status
+        self.human = station.human
+        self.supervisor = Supervisor(scenario.safety, scenario.workspace)
+        self.phase = Phase.CONNECT
+        self.vehicles: list[VehicleState] = []
+        self.adapters: list[Autopilot] = []
+        self.pacer: Pacer | None = None
+        self.stream_mode: str | None = None  # None, "hover", "hold", "formation"
+        self.hold_positions: np.ndarray | None = None
+        self.hover_targets: np.ndarray | None = None
+        self.supervise = False
+        self.check_modes = False
+        self.t_engage: float | None = None  # leader clock at engagement
+        self.t_first_tick: float | None = None
+        self.t_land: float | None = None  # mission time when landing began
+        self.complete_t: float | None = None
+        self.waypoints_reached: list[float | None] = [None] * len(scenario.navigation.waypoints_m)
+        self.last_out: Any = None
+        self.human_input_s = 0.0
+        self.max_bound_ratio = 0.0
+        self.abort: MissionAbort | None = None
+        self.interrupted = False
+        self.result_reason = ""
+        self._abort_event = asyncio.Event()
+        self._pre_rows: list[tuple[float, np.ndarray]] = []
+        self._log_trajectory = True
+        self.need_ekf: list[bool] = []
+        self.summary: dict[str, Any] | None = None
+
+    # -- logging ------------------------------------------------------------------------------
+    def mission_time(self) -> float | None:
+        if self.t_engage is None or not self.vehicles:
+            return None
+        return self.vehicles[0].clock.now_s() - self.t_engage
+
+    def _mission_clock(self) -> tuple[float, int] | None:
+        t = self.mission_time()
+        if t is None:
+            return None
+        return t, int(self.vehicles[0].clock.now_s() * 1000)
+
+    def event(self, text: str) -> None:
+        t = self.mission_time()
+        stamp = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime()) + f".{int(time.time() * 1000) % 1000:03d}Z"
+        line = f"{stamp} t={t:+.2f}s {text}" if t is not None else f"{stamp} {text}"
+        if self.run_dir is not None:
+            self.run_dir.event(line)
+        log.info("%s", text)
+
+    def _enter(self, phase: Phase, reason: str) -> None:
+        self.event(f"phase {self.phase.value} -> {phase.value}: {reason}")
+        self.phase = phase
+
+    def flag_abort(self, level: Level, reason: str) -> None:
+        """Ask the mission to go to a safe state (first reason wins; a LAND request upgrades a HOLD)."""
+        if self.abort is None:
+            self.abort = MissionAbort(level, reason)
+            self.event(f"abort ({level.name}): {reason}")
+            self._abort_event.set()
+        elif level > self.abort.level:
+            self.abort = MissionAbort(level, self.abort.reason + "; then " + reason)
+            self.event(f"abort escalated to {level.name}: {reason}")
+
+    def request_stop(self, signame: str) -> None:
+        if self.interrupted:
+            self.event(f"{signame} again: already holding/landing, please wait")
+            return
+        self.interrupted = True
+        self.flag_abort(Level.HOLD, f"{signame}: hold, land, disarm, exit")
+
+    # -- run ----------------------------------------------------------------------------------
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        for sig, name in ((signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM")):
+            try:
+                loop.add_signal_handler(sig, self.request_stop, name)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass  # not the main thread (tests)
+        status_task = asyncio.create_task(self._status_loop(), name="status")
+        try:
+            return await self._run()
+        finally:
+            status_task.cancel()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    loop.remove_signal_handler(sig)
+                except (NotImplementedError, RuntimeError, ValueError):
+                    pass
+            if self.status is not None:
+                self.status.show(self.status_text(), force=True)
+                self.status.end()
+
+    async def _run(self) -> int:
+        self.event(f"connecting to {len(self.station.system_ids)} vehicles "
+                   f"{list(self.station.system_ids)} on {', '.join(link.url for link in self.station.links)}")
+        try:
+            disc = asyncio.create_task(self.station.discover(self.opt.discover_timeout_s))
+            stop = asyncio.create_task(self._abort_event.wait())
+            await asyncio.wait({disc, stop}, return_when=asyncio.FIRST_COMPLETED)
+            if not disc.done():
+                disc.cancel()
+                self.result_reason = self.abort.reason if self.abort else "stopped"
+                self.event(f"stopped before every vehicle was found: {self.result_reason}")
+                return ExitCode.INTERRUPTED if self.interrupted else ExitCode.STARTUP
+            stop.cancel()
+            self.vehicles = disc.result()
+            self.adapters = [adapter_for(v.autopilot, self.opt.autopilot, self.station.commander)
+                             for v in self.vehicles]
+        except (StartupError, ValueError) as exc:
+            self.result_reason = str(exc)
+            self.event(f"start-up failed: {exc}")
+            return ExitCode.STARTUP
+        self.station.started = True
+        self.station.mission_clock = self._mission_clock
+        for v, a in zip(self.vehicles, self.adapters, strict=True):
+            self.event(f"vehicle {v.sysid}: {a.name} strategy, mode {a.mode_name(v)}, "
+                       f"{'armed' if v.armed else 'disarmed'}")
+        already = [v.sysid for v in self.vehicles if v.armed]
+        if already:
+            self.result_reason = f"vehicle(s) {already} already armed: refusing to take over a flying vehicle"
+            self.event(self.result_reason)
+            return ExitCode.STARTUP
+
+        fly = asyncio.create_task(self._fly(), name="fly")
+        stop = asyncio.create_task(self._abort_event.wait())
+        ticker: asyncio.Task | None = None
+        completed = False
+        try:
+            await asyncio.wait({fly, stop}, return_when=asyncio.FIRST_COMPLETED)
+            if fly.done() and fly.exception() is None:
+                completed = True
+            elif fly.done():
+                exc = fly.exception()
+                level = Level.HOLD
+                self.flag_abort(level, f"{type(exc).__name__}: {exc}")
+            else:
+                fly.cancel()
+                try:
+                    await fly
+                except BaseException:  # noqa: BLE001 - cancelled on purpose
+                    pass
+        finally:
+            stop.cancel()
+        ticker = self._ticker_task
+        airborne_ever = any(v.armed for v in self.vehicles) or self._armed_any
+        if completed:
+            self.result_reason = "mission complete"
+            landed = await self._safe_down(Level.LAND, "mission complete")
+        else:
+            assert self.abort is not None
+            self.result_reason = self.abort.reason
+            landed = await self._safe_down(self.abort.level, self.abort.reason)
+        if ticker is not None:
+            ticker.cancel()
+        self._write_summary()
+        self._enter(Phase.DONE, f"{self.result_reason}; "
+                                f"{'all vehicles landed and disarmed' if landed else 'NOT all vehicles landed'}")
+        if not landed:
+            return ExitCode.NOT_LANDED
+        if completed:
+            return ExitCode.OK
+        if self.interrupted:
+            return ExitCode.INTERRUPTED
+        return ExitCode.ABORTED if airborne_ever else ExitCode.STARTUP
+
+    _ticker_task: asyncio.Task | None = None
+    _armed_any = False
+
+    async def _all(self, coros: list) -> None:
+        """Run per-vehicle steps concurrently; the first failure is raised after all have finished."""
+        results = await asyncio.gather(*coros, return_exceptions=True)
+        errors = [r for r in results if isinstance(r, BaseException)]
+        for e in errors[1:]:
+            self.event(f"also failed: {e}")
+        if errors:
+            raise errors[0]
+
+    async def _fly(self) -> None:
+        sc = self.scenario
+        g = sc.gcs
+        vs, ads = self.vehicles, self.adapters
+        local = sc.vehicles.position_source == "local"
+
+        self._enter(Phase.TELEMETRY, "all vehicles found; requesting telemetry (SET_MESSAGE_INTERVAL)")
+        refused = await asyncio.gather(*[a.request_telemetry(v, g.rate_hz, local)
+                                         for v, a in zip(vs, ads, strict=True)])
+        self.need_ekf = []
+        for v, a, r in zip(vs, ads, refused, strict=True):
+            if r:
+                self.event(f"vehicle {v.sysid}: refused optional telemetry {r}; readiness without it")
+            self.need_ekf.append("EKF_STATUS_REPORT" in a.telemetry(g.rate_hz, local) and "EKF_STATUS_REPORT" not in r)
+        await self._all([wait_until(v, lambda v=v: v.clock.valid and v.position_enu is not None
+                                    and v.yaw_ned_rad is not None, 10.0, "position and attitude telemetry")
+                         for v in vs])
+        self.pacer = Pacer(vs[0].clock, g.rate_hz)
+        self._ticker_task = asyncio.create_task(self._ticker(), name="control-tick")
+
+        self._enter(Phase.HEALTH, f"telemetry flowing; waiting up to {g.ready_timeout_s:g} s for readiness")
+        await self._all([wait_until(v, lambda v=v, a=a, e=e: not a.readiness(v, e), g.ready_timeout_s,
+                                    "ready to arm", lambda v=v, a=a, e=e: "; ".join(a.readiness(v, e)))
+                         for v, a, e in zip(vs, ads, self.need_ekf, strict=True)])
+
+        before = [(v, a) for v, a in zip(vs, ads, strict=True) if a.mode_before_arm]
+        if before:
+            self._enter(Phase.MODE, f"all ready; setting {before[0][1].offboard_mode_name} on "
+                                    f"{[v.sysid for v, _ in before]}")
+            await self._all([a.set_offboard(v) for v, a in before])
+
+        self._enter(Phase.ARM_TAKEOFF, f"arming and taking off to {g.takeoff_altitude_m:g} m")
+        await self._all([self._arm_takeoff(v, a) for v, a in zip(vs, ads, strict=True)])
+
+        self._enter(Phase.CLIMB, "take-off accepted by all")
+        climb_s = g.takeoff_altitude_m / 0.5 + 20.0
+        target = self.opt.climb_fraction * g.takeoff_altitude_m
+        await self._all([wait_until(v, lambda v=v: (v.relative_alt_m or 0.0) >= target, climb_s,
+                                    f"altitude {target:.1f} m", lambda v=v: f"at {v.relative_alt_m} m")
+                         for v in vs])
+
+        after = [(v, a) for v, a in zip(vs, ads, strict=True) if not a.mode_before_arm]
+        self.hold_positions = self.positions()
+        self.stream_mode = "hold"
+        if after:
+            pre = max(a.prestream_s for _, a in after)
+            self._enter(Phase.OFFBOARD, f"streaming setpoints {pre:g} s before {after[0][1].offboard_mode_name}")
+            await self.sleep_vehicle(pre + 0.2)
+            await self._all([a.set_offboard(v) for v, a in after])
+
+        targets = sc.start_positions()
+        self._enter(Phase.HOVER, "flying to the initial hover positions")
+        self.hover_targets = targets
+        self.stream_mode = "hover"
+        self.supervise = True
+        self.check_modes = True
+        dist = float(np.max(np.linalg.norm(targets - self.positions(), axis=1)))
+        hover_timeout = dist / self.opt.hover_speed_m_s * 2 + 30.0
+        settle_since: list[float | None] = [None]
+
+        def settled() -> bool:
+            err = np.linalg.norm(self.positions() - targets, axis=1)
+            now = vs[0].clock.now_s()
+            if np.all(err <= g.hover_tolerance_m):
+                settle_since[0] = settle_since[0] if settle_since[0] is not None else now
+                return now - settle_since[0] >= self.opt.hover_settle_s
+            settle_since[0] = None
+            return False
+
+        await wait_until(vs[0], settled, hover_timeout, f"all within {g.hover_tolerance_m:g} m of their hover "
+                         "positions", lambda: "errors " + np.array2string(
+                             np.linalg.norm(self.positions() - targets, axis=1), precision=2))
+
+        self._enter(Phase.CHECK, "hovering; checking the PPC bounds at t = 0")
+        problems = self.ctrl.check_initial(self.positions())
+        if problems:
+            raise MissionAbort(Level.HOLD, "PPC bounds violated at t = 0: " + "; ".join(problems))
+
+        self.t_engage = self.pacer.dt_s * math.ceil(vs[0].clock.now_s() / self.pacer.dt_s)
+        self.ctrl.engage(0.0)
+        self._flush_pre_rows()
+        self.stream_mode = "formation"
+        self._enter(Phase.ENGAGED, f"formation engaged (t = 0 of rho(t)); feed-forward "
+                                   f"{sc.formation.feedforward}; {len(self.waypoints_reached)} waypoints")
+        limit = sc.simulation.max_duration_s
+        await wait_until(vs[0], lambda: self.complete_t is not None, limit, "last waypoint")
+        self._enter(Phase.HOLD_LAST, f"last waypoint reached at t = {self.complete_t:.2f} s; holding "
+                                     f"{sc.navigation.hold_after_last_s:g} s")
+        await self.sleep_vehicle(sc.navigation.hold_after_last_s)
+
+    async def _arm_takeoff(self, v: VehicleState, a: Autopilot) -> None:
+        await a.arm(v)
+        self._armed_any = True
+        self.event(f"vehicle {v.sysid}: armed")
+        await a.takeoff(v, self.scenario.gcs.takeoff_altitude_m)  # promptly: ArduCopter disarms after ~10 s
+        self.event(f"vehicle {v.sysid}: take-off accepted")
+
+    async def sleep_vehicle(self, seconds: float) -> None:
+        v = self.vehicles[0]
+        t0 = v.clock.now_s()
+        await wait_until(v, lambda: v.clock.now_s() - t0 >= seconds, seconds + 1.0, "sleep")
+
+    # -- safe state ---------------------------------------------------------------------------
+    def _landed(self, v: VehicleState) -> bool:
+        return (not v.armed) or v.landed_state == MAV_LANDED_STATE_ON_GROUND
+
+    async def _safe_down(self, level: Level, reason: str) -> bool:
+        vs, ads = self.vehicles, self.adapters
+        airborne = [(v, a) for v, a in zip(vs, ads, strict=True) if v.armed]
+        self.supervise = False
+        if not airborne:
+            self.stream_mode = None
+            self.event(f"no vehicle is armed ({reason}); nothing to land")
+            return True
+        if level < Level.LAND and any(a.in_offboard(v) for v, a in airborne):
+            self._enter(Phase.ABORT_HOLD, f"{reason}: holding {self.opt.hold_before_land_s:g} s before landing")
+            self.hold_positions = self.positions()
+            self.stream_mode = "hold"
+            try:
+                await self.sleep_vehicle(self.opt.hold_before_land_s)
+            except Exception as exc:
+                self.event(f"hold interrupted: {exc}")
+        self.t_land = self.mission_time()
+        self._log_trajectory = False
+        self._enter(Phase.LAND, f"{reason}: landing {[v.sysid for v, _ in airborne]}")
+        self.stream_mode = None  # setpoints would fight the landing
+        results = await asyncio.gather(*[a.land(v) for v, a in airborne], return_exceptions=True)
+        for (v, a), r in zip(airborne, results, strict=True):
+            if isinstance(r, BaseException):
+                self.event(f"vehicle {v.sysid}: land failed ({r}); retrying")
+                try:
+                    await a.land(v)
+                except (CommandError, VehicleTimeoutError) as exc:
+                    self.event(f"vehicle {v.sysid}: land failed again ({exc}); "
+                               "relying on its own failsafe (setpoint timeout)")
+        heights = [v.relative_alt_m or 0.0 for v, _ in airborne]
+        timeout = max(heights) / self.opt.land_speed_m_s + 30.0
+        ages = dict(zip([v.sysid for v in vs], self.position_ages(), strict=True))
+        reachable = [(v, a) for v, a in airborne if ages[v.sysid] < self.scenario.safety.stale_telemetry_s]
+        waits = await asyncio.gather(*[wait_until(v, lambda v=v: self._landed(v), timeout, "landed")
+                                       for v, _ in reachable], return_exceptions=True)
+        for (v, _), r in zip(reachable, waits, strict=True):
+            if isinstance(r, BaseException):
+                self.event(f"vehicle {v.sysid}: {r}")
+        self._enter(Phase.DISARM, "landed" if all(self._landed(v) for v, _ in airborne) else "landing timed out")
+        for (v, a) in airborne:
+            if v.armed and self._landed(v):
+                try:
+                    await a.disarm(v)
+                except (CommandError, VehicleTimeoutError) as exc:
+                    self.event(f"vehicle {v.sysid}: disarm failed: {exc}")
+        down = [v.sysid for v, _ in airborne if not v.armed]
+        up = [v.sysid for v, _ in airborne if v.armed]
+        self.event(f"disarmed: {down}" + (f"; NOT confirmed landed/disarmed: {up}" if up else ""))
+        return not up
+
+    # -- control tick -------------------------------------------------------------------------
+    def positions(self, ahead_s: float = 0.0) -> np.ndarray:
+        """Newest positions, extrapolated with each vehicle's velocity to its clock's now + ``ahead_s``."""
+        out = np.empty((len(self.vehicles), 3))
+        for k, v in enumerate(self.vehicles):
+            p = v.predicted_position(v.clock.now_s() + ahead_s)
+            out[k] = p if p is not None else np.nan
+        return out
+
+    async def _ticker(self) -> None:
+        assert self.pacer is not None
+        while True:
+            t, dt = await self.pacer.next_tick()
+            try:
+                self._tick(t, dt)
+            except Exception as exc:
+                log.exception("control tick failed")
+                self.flag_abort(Level.HOLD, f"control tick failed: {type(exc).__name__}: {exc}")
+                self.stream_mode = "hold" if self.stream_mode == "formation" else self.stream_mode
+
+    def _tick(self, t: float, dt: float) -> None:
+        vs = self.vehicles
+        if self.t_first_tick is None:
+            self.t_first_tick = t
+        # a command holds for one tick (zero-order hold): predict to the middle of its interval
+        p = self.positions(self.opt.predict_ahead_ticks * dt if self.pacer is None else
+                           self.opt.predict_ahead_ticks * self.pacer.dt_s)
+        yaws = np.array([v.yaw_ned_rad if v.yaw_ned_rad is not None else np.nan for v in vs])
+        mode = self.stream_mode
+        out = None
+        v_enu: np.ndarray | None = None
+        if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
+            mode = None  # cannot command without every position and heading (the supervisor acts)
+        if mode == "formation":
+            tm = t - self.t_engage
+            u = self.human.velocity_enu(vs[0].yaw_ned_rad) if self.human is not None else np.zeros(3)
+            out = self.ctrl.step(tm, p, u, dt)
+            self.last_out = out
+            self.max_bound_ratio = max(self.max_bound_ratio, out.max_bound_ratio)
+            for k, (old, new) in enumerate(zip(self.waypoints_reached, out.waypoints_reached_s, strict=True)):
+                if old is None and new is not None:
+                    self.waypoints_reached[k] = new
+                    self.event(f"waypoint {k + 1}/{len(self.waypoints_reached)} reached at t = {new:.2f} s")
+            if out.mission_complete and self.complete_t is None:
+                self.complete_t = tm
+            if self.human is not None and self.human.active():
+                self.human_input_s += dt
+            v_enu = out.velocity_enu
+            if self.run_dir is not None and self._log_trajectory:
+                self.run_dir.edges(tm, out)
+                self.run_dir.commands(tm, v_enu, u, out.human_weight)
+        elif mode == "hover":
+            v_enu = goto_velocity(p, self.hover_targets, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
+        elif mode == "hold" and self.hold_positions is not None:
+            v_enu = goto_velocity(p, self.hold_positions, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
+        if v_enu is not None:
+            frd = world_to_heading_frd(v_enu, yaws)
+            for k, (v, a) in enumerate(zip(vs, self.adapters, strict=True)):
+                tb = int(v.clock.now_s() * 1000)
+                v.link.send(a.velocity_message(v, frd[k], tb))
+        self._log_row(t, p)
+        if self.supervise:
+            self._supervise(p, out)
+
+    def _supervise(self, p: np.ndarray, out: Any) -> None:
+        ages = self.position_ages()
+        health = [VehicleHealth(v.sysid, age, a.in_offboard(v), a.mode_name(v))
+                  for v, a, age in zip(self.vehicles, self.adapters, ages, strict=True)]
+        worst = None
+        ratio = None
+        if out is not None:
+            ratio = out.max_bound_ratio
+            k = int(np.argmax(out.bound_ratio)) if len(out.bound_ratio) else 0
+            worst = (int(out.edge_i[k]), int(out.edge_j[k])) if len(out.bound_ratio) else None
+        pf = np.where(np.isfinite(p), p, 0.0) if not np.all(np.isfinite(p)) else p
+        d = self.supervisor.check(pf, health, ratio, worst, check_modes=self.check_modes)
+        if d.level == Level.WARN:
+            for r in d.reasons:
+                self.event(f"warning: {r}")
+        elif d.level >= Level.HOLD:
+            self.supervise = False
+            self.flag_abort(d.level, "; ".join(d.reasons))
+
+    def position_ages(self) -> list[float]:
+        """Age of each vehicle's newest position, in vehicle seconds, measured against the newest
+        position of the whole fleet: a pause of the ground station or of a simulator (which at
+        --speedup K stretches every wall-clock hiccup K times) delays every vehicle alike and is
+        not mistaken for one lost vehicle. If the whole fleet falls silent, the wall-clock age of
+        its newest position counts (in wall seconds: lenient for a sped-up simulator, exact at 1x)."""
+        rate = max(self.vehicles[0].clock.rate, 1e-3)
+        pos_msg = "LOCAL_POSITION_NED" if self.scenario.vehicles.position_source == "local" else "GLOBAL_POSITION_INT"
+        arrivals = [v.last_wall.get(pos_msg, -math.inf) for v in self.vehicles]
+        newest = max(arrivals)
+        silent_s = time.monotonic() - newest
+        ages = [(newest - a) * rate if math.isfinite(a) else math.inf for a in arrivals]
+        if silent_s > self.scenario.safety.stale_telemetry_s:
+            ages = [max(age, silent_s) for age in ages]
+        return ages
+
+    def _log_row(self, t: float, p: np.ndarray) -> None:
+        if self.run_dir is None or not self._log_trajectory or not np.all(np.isfinite(p)):
+            return
+        if self.t_engage is None:
+            self._pre_rows.append((t, p.copy()))
+        else:
+            self.run_dir.trajectory(t - self.t_engage, p)
+
+    def _flush_pre_rows(self) -> None:
+        if self.run_dir is not None and self.t_engage is not None:
+            for t, p in self._pre_rows:
+                self.run_dir.trajectory(t - self.t_engage, p)
+        self._pre_rows.clear()
+
+    # -- status and summary -------------------------------------------------------------------
+    def status_text(self) -> str:
+        n_wp = len(self.waypoints_reached)
+        wp = sum(1 for x in self.waypoints_reached if x is not None)
+        t = self.mission_time()
+        parts = [f"{self.phase.value}", f"t={t:.1f}s" if t is not None else "t=-",
+                 f"wp {min(wp + 1, n_wp)}/{n_wp}" if wp < n_wp else f"wp {n_wp}/{n_wp} done"]
+        if self.last_out is not None:
+            parts.append(f"bound {self.last_out.max_bound_ratio:.2f} (max {self.max_bound_ratio:.2f})")
+        if self.human is not None:
+            parts.append(f"human {'ON' if self.human.active() else 'off'}")
+        for v, a in zip(self.vehicles, self.adapters, strict=False):
+            age = v.link_age_s()
+            parts.append(f"{v.sysid}:{a.mode_name(v)}/{'A' if v.armed else 'D'}/"
+                         f"{age:.1f}s" if math.isfinite(age) else f"{v.sysid}:?")
+        return " | ".join(parts)
+
+    async def _status_loop(self) -> None:
+        while True:
+            if self.status is not None:
+                self.status.show(self.status_text())
+            await asyncio.sleep(0.25)
+
+    def _write_summary(self) -> None:
+        if self.run_dir is None:
+            return
+        self.run_dir.close_tables()
+        extra = {
+            "exit_reason": self.result_reason,
+            "t_engage_vehicle_s": self.t_engage,
+            "t_land_s": self.t_land,
+            "waypoints_reached_gcs_s": self.waypoints_reached,
+            "ticks": self.pacer.ticks if self.pacer else 0,
+            "ticks_skipped": self.pacer.skipped if self.pacer else 0,
+            "human": self.human.counters() if self.human is not None else None,
+            "autopilots": [a.name for a in self.adapters],
+            "autopilot": (self.adapters[0].name if len({a.name for a in self.adapters}) == 1
+                          else [a.name for a in self.adapters]) if self.adapters else None,
+        }
+        summary: dict[str, Any]
+        if self.t_engage is None:
+            summary = {"mission_complete": False, "source": "estimate", "feedforward":
+                       self.scenario.formation.feedforward, "note": "formation never engaged"}
+        else:
+            try:
+                from formation.metrics import load_trajectory, summarize
+                traj = load_trajectory(self.run_dir.path / "trajectory.csv", len(self.vehicles))
+                summary = summarize(traj, self.scenario, t_engage_s=0.0, t_end_s=self.t_land, source="estimate",
+                                    human_input_s=self.human_input_s)
+            except (ValueError, OSError) as exc:
+                summary = {"mission_complete": False, "source": "estimate",
+                           "feedforward": self.scenario.formation.feedforward, "note": f"no figures: {exc}"}
+        summary.update(extra)
+        from formation.metrics import write_summary
+        write_summary(self.run_dir.path / "summary.json", summary)
+        self.summary = summary

@@ -1,0 +1,111 @@
+"""Safety supervisor: turns what the ground station sees into warn / hold / land decisions.
+
+Checked every control tick (thresholds from ``scenario.safety``):
+
+- per-edge bound ratio (|e|/rho on the violated side): warn, hold all, land all;
+- minimum pair distance below ``min_pair_distance_m``: hold all (then land);
+- geofence: outside the workspace sphere shrunk by ``geofence_margin_m`` or below the floor plus
+  the margin: hold all (then land);
+- stale telemetry (no position for ``stale_telemetry_s`` vehicle seconds) or a vehicle that has left
+  GUIDED/OFFBOARD (a pilot took over, a failsafe fired): that vehicle is lost; hold all, then land.
+
+The supervisor only decides; the mission acts and logs. Warnings are reported once per crossing.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class Level(enum.IntEnum):
+    OK = 0
+    WARN = 1
+    HOLD = 2
+    LAND = 3
+
+
+@dataclass
+class Decision:
+    level: Level = Level.OK
+    reasons: list[str] = field(default_factory=list)
+
+    def raise_to(self, level: Level, reason: str) -> None:
+        self.level = max(self.level, level)
+        self.reasons.append(reason)
+
+
+@dataclass(frozen=True)
+class VehicleHealth:
+    """What the supervisor needs per vehicle."""
+
+    sysid: int
+    position_age_s: float  # vehicle seconds since the last position sample
+    in_offboard: bool  # GUIDED / OFFBOARD
+    mode_name: str
+
+
+LATE_POSITION_S = 0.25  # a position this old (vehicle seconds) is named in every reason: likely the cause
+
+
+class Supervisor:
+    def __init__(self, safety: object, workspace: object) -> None:
+        self.safety = safety
+        self.workspace = workspace
+        self._warned: set[str] = set()
+
+    def check(self, positions_enu: np.ndarray, health: list[VehicleHealth],
+              max_bound_ratio: float | None = None, worst_edge: tuple[int, int] | None = None,
+              check_modes: bool = True) -> Decision:
+        s = self.safety
+        d = Decision()
+        for h in health:
+            if h.position_age_s > s.stale_telemetry_s:
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: no position for {h.position_age_s:.1f} s "
+                                       f"(> stale_telemetry_s {s.stale_telemetry_s:g})")
+            if check_modes and not h.in_offboard:
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: left the offboard mode (now {h.mode_name})")
+        p = np.asarray(positions_enu, dtype=float)
+        n = len(p)
+        if n >= 2:
+            diff = p[:, None, :] - p[None, :, :]
+            dist = np.linalg.norm(diff, axis=-1)
+            dist[np.arange(n), np.arange(n)] = np.inf
+            k = int(np.argmin(dist))
+            i, j = divmod(k, n)
+            if dist[i, j] < s.min_pair_distance_m:
+                d.raise_to(Level.HOLD, f"pair distance {health[i].sysid if i < len(health) else i}-"
+                                       f"{health[j].sysid if j < len(health) else j} = {dist[i, j]:.2f} m "
+                                       f"< min_pair_distance_m {s.min_pair_distance_m:g}")
+        late = [h for h in health if LATE_POSITION_S < h.position_age_s <= s.stale_telemetry_s]
+        ws = self.workspace
+        r = np.linalg.norm(p - np.asarray(ws.center_m), axis=1)
+        limit = ws.radius_m - s.geofence_margin_m
+        for i in np.nonzero(r > limit)[0]:
+            d.raise_to(Level.HOLD, f"geofence: vehicle {health[i].sysid} is {r[i]:.1f} m from the workspace "
+                                   f"centre (> {limit:g})")
+        floor = ws.floor_z_m + s.geofence_margin_m
+        for i in np.nonzero(p[:, 2] < floor)[0]:
+            d.raise_to(Level.HOLD, f"geofence: vehicle {health[i].sysid} at z = {p[i, 2]:.2f} m below the floor "
+                                   f"{floor:g}")
+        if max_bound_ratio is not None:
+            edge = f" on edge {worst_edge}" if worst_edge is not None else ""
+            if max_bound_ratio >= s.land_bound_ratio:
+                d.raise_to(Level.LAND, f"bound ratio {max_bound_ratio:.3f}{edge} >= land_bound_ratio "
+                                       f"{s.land_bound_ratio:g}")
+            elif max_bound_ratio >= s.hold_bound_ratio:
+                d.raise_to(Level.HOLD, f"bound ratio {max_bound_ratio:.3f}{edge} >= hold_bound_ratio "
+                                       f"{s.hold_bound_ratio:g}")
+            elif max_bound_ratio >= s.warn_bound_ratio:
+                if "bound" not in self._warned:
+                    self._warned.add("bound")
+                    d.raise_to(Level.WARN, f"bound ratio {max_bound_ratio:.3f}{edge} >= warn_bound_ratio "
+                                           f"{s.warn_bound_ratio:g}")
+            else:
+                self._warned.discard("bound")
+        if late and d.level >= Level.WARN:
+            note = ", ".join(f"vehicle {h.sysid} {h.position_age_s:.2f} s" for h in late)
+            d.reasons = [r + f" (late positions: {note})" for r in d.reasons]
+        return d

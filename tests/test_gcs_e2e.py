@@ -1,0 +1,235 @@
+"""End to end: ``formation sim`` and ``formation gcs`` as separate processes over UDP on 127.0.0.1
+(ports 26400-26499), scenario 1, figures checked from the simulator's truth log."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as m2
+
+from formation.config import load_scenario
+from formation.metrics import load_trajectory, summarize
+
+pytestmark = pytest.mark.slow
+
+FORMATION = str(Path(sys.executable).with_name("formation"))
+SCENARIO = "configs/scenario1.yaml"
+SPEEDUP = 3
+
+
+def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def start_sim(tmp: Path, port: int, autopilot: str = "ardupilot") -> subprocess.Popen:
+    return subprocess.Popen([FORMATION, "sim", "--count", "5", "--world", SCENARIO, "--speedup", str(SPEEDUP),
+                             "--base-port", str(port), "--autopilot", autopilot, "--log", str(tmp / "T")],
+                            stdout=open(tmp / "sim.out", "w"), stderr=subprocess.STDOUT)
+
+
+def gcs_cmd(tmp: Path, port: int, *extra: str) -> list[str]:
+    cmd = [FORMATION, "gcs", SCENARIO, "--out", str(tmp / "G")]
+    for k in range(5):
+        cmd += ["--vehicle", f"udpout:127.0.0.1:{port + k}"]
+    return cmd + list(extra)
+
+
+def truth_summary(tmp: Path) -> tuple[dict, dict, list[dict]]:
+    sc = load_scenario(SCENARIO)
+    g = json.loads((tmp / "G" / "summary.json").read_text())
+    te, tl = g["t_engage_vehicle_s"], g["t_land_s"]
+    truth = summarize(load_trajectory(tmp / "T" / "trajectory.csv", 5), sc, t_engage_s=te, t_end_s=te + tl,
+                      source="truth")
+    events = [json.loads(line) for line in (tmp / "T" / "events.jsonl").read_text().splitlines() if line]
+    return g, truth, events
+
+
+def assert_scenario1_figures(truth: dict, events: list[dict]) -> None:
+    sc = load_scenario(SCENARIO)
+    f = sc.formation
+    print("truth:", json.dumps(truth))  # shown by pytest when an assertion below fails
+    assert truth["mission_complete"] is True and None not in truth["waypoints_reached_s"]
+    assert truth["max_bound_ratio"] < 1.0
+    assert truth["min_pair_distance_m"] > f.d_low_m
+    assert truth["max_leader_distance_m"] <= f.enclosing_radius_m
+    assert truth["min_obstacle_clearance_m"] > 0.0
+    assert truth["min_altitude_m"] >= sc.workspace.floor_z_m
+    assert truth["final_edge_error_max_m"] <= 0.15
+    assert not [e for e in events if e["kind"] in ("contact", "ground_impact")]
+
+
+class JoystickSpammer(threading.Thread):
+    """MANUAL_CONTROL that must change nothing: from a stranger to the leader, and from 255 to a follower."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.port = port
+        self.stop_flag = threading.Event()
+
+    def run(self) -> None:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stranger = m2.MAVLink(None, srcSystem=42, srcComponent=190)
+        gcs = m2.MAVLink(None, srcSystem=255, srcComponent=190)
+        while not self.stop_flag.wait(0.04):
+            s.sendto(m2.MAVLink_manual_control_message(1, 1000, 0, 500, 0, 0).pack(stranger), ("127.0.0.1", self.port))
+            s.sendto(m2.MAVLink_manual_control_message(2, 0, 1000, 500, 0, 0).pack(gcs), ("127.0.0.1", self.port))
+        s.close()
+
+
+@pytest.mark.parametrize("autopilot,port", [("ardupilot", 26400), ("px4", 26420)])
+def test_scenario1_flies_to_completion_over_mavlink(tmp_path, autopilot, port):
+    sim = start_sim(tmp_path, port, autopilot)
+    spam = JoystickSpammer(port + 19)
+    try:
+        spam.start()
+        cmd = gcs_cmd(tmp_path, port, "--autopilot", "auto", "--joystick", f"udpin:127.0.0.1:{port + 19}")
+        gcs = subprocess.run(cmd, capture_output=True, text=True, timeout=200)
+    finally:
+        spam.stop_flag.set()
+        stop(sim)
+    events_log = (tmp_path / "G" / "events.log").read_text()
+    assert gcs.returncode == 0, events_log[-3000:] + gcs.stderr[-2000:]
+    g, truth, events = truth_summary(tmp_path)
+    print("gcs summary:", json.dumps(g))
+    assert_scenario1_figures(truth, events)
+    assert g["autopilots"] == [autopilot] * 5
+    # the ground station's estimates agree with the truth
+    assert g["mission_complete"] is True
+    assert np.allclose(g["waypoints_reached_s"], truth["waypoints_reached_s"], atol=0.5)
+    # the rejected joystick changed nothing
+    assert g["human"]["accepted"] == 0 and g["human"]["rejected_sender"] > 50 and g["human"]["rejected_target"] > 50
+    assert g["human_input_s"] == 0.0
+    assert "landed" in events_log and "-> done: mission complete; all vehicles landed and disarmed" in events_log
+    assert sum(e["kind"] == "disarmed" for e in events) == 5
+
+
+def test_sigkill_midflight_leaves_vehicles_holding(tmp_path):
+    port = 26440
+    sim = start_sim(tmp_path, port)
+    gcs = subprocess.Popen(gcs_cmd(tmp_path, port, "--joystick", "none"), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL)
+    try:
+        log = tmp_path / "G" / "events.log"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if log.exists() and "waypoint 1/3 reached" in log.read_text():
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the mission did not reach waypoint 1")
+        os.kill(gcs.pid, signal.SIGKILL)
+        gcs.wait(10)
+        killed_wall = time.monotonic()
+        # GUID_TIMEOUT 3 s + slowing down 1 s + margin, in simulated seconds
+        time.sleep(6.0 / SPEEDUP + 1.0)
+    finally:
+        stop(gcs)
+        stop(sim)
+    assert killed_wall > 0
+    events = [json.loads(line) for line in (tmp_path / "T" / "events.jsonl").read_text().splitlines() if line]
+    timeouts = {e["id"] for e in events if e["kind"] == "setpoint_timeout"}
+    assert timeouts == {0, 1, 2, 3, 4}
+    assert not [e for e in events if e["kind"] in ("contact", "ground_impact")]
+    traj = load_trajectory(tmp_path / "T" / "trajectory.csv", 5)
+    t_timeout = max(e["t_s"] for e in events if e["kind"] == "setpoint_timeout")
+    late = traj.t_s > t_timeout + 1.5
+    assert late.sum() > 5
+    v = np.linalg.norm(np.diff(traj.positions_m[late], axis=0), axis=-1) / np.diff(traj.t_s[late])[:, None]
+    assert float(v[-5:].max()) < 0.3  # stopped and holding
+    assert float(traj.positions_m[late][..., 2].min()) > 1.0  # still in the air, not fallen
+
+
+class CuttableProxy(threading.Thread):
+    """UDP relay between the ground station and one simulated vehicle; ``cut()`` silences the vehicle."""
+
+    def __init__(self, listen_port: int, vehicle_port: int) -> None:
+        super().__init__(daemon=True)
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", listen_port))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.connect(("127.0.0.1", vehicle_port))
+        self.front.settimeout(0.05)
+        self.back.settimeout(0.0)
+        self.gcs_addr = None
+        self.cut_flag = threading.Event()
+        self.stop_flag = threading.Event()
+
+    def cut(self) -> None:
+        self.cut_flag.set()
+
+    def run(self) -> None:
+        import select
+
+        while not self.stop_flag.is_set():
+            r, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for s in r:
+                try:
+                    data, addr = s.recvfrom(65536)
+                except OSError:
+                    continue
+                if self.cut_flag.is_set():
+                    continue
+                if s is self.front:
+                    self.gcs_addr = addr
+                    self.back.send(data)
+                elif self.gcs_addr is not None:
+                    self.front.sendto(data, self.gcs_addr)
+        self.front.close()
+        self.back.close()
+
+
+def test_vehicle_silent_midflight_makes_all_hold_and_land(tmp_path):
+    port = 26460
+    proxy = CuttableProxy(port + 10, port + 2)  # vehicle 3 (index 2) through the proxy
+    sim = start_sim(tmp_path, port)
+    proxy.start()
+    urls = [f"udpout:127.0.0.1:{port + k}" for k in range(5)]
+    urls[2] = f"udpout:127.0.0.1:{port + 10}"
+    cmd = [FORMATION, "gcs", SCENARIO, "--out", str(tmp_path / "G"), "--joystick", "none"]
+    for u in urls:
+        cmd += ["--vehicle", u]
+    gcs = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        log = tmp_path / "G" / "events.log"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and gcs.poll() is None:
+            if log.exists() and "waypoint 1/3 reached" in log.read_text():
+                break
+            time.sleep(0.1)
+        proxy.cut()
+        code = gcs.wait(120)
+        time.sleep(1.0)
+    finally:
+        stop(gcs)
+        stop(sim)
+        proxy.stop_flag.set()
+    events_log = log.read_text()
+    assert code == 4, events_log[-3000:]  # vehicle 3 cannot be confirmed landed
+    # a frozen position breaks the edge bounds within a fraction of a second, before stale_telemetry_s
+    assert "vehicle 3 lost: no position" in events_log or "late positions: vehicle 3" in events_log
+    assert "-> abort-hold" in events_log and "-> land" in events_log
+    events = [json.loads(line) for line in (tmp_path / "T" / "events.jsonl").read_text().splitlines() if line]
+    disarmed = {e["id"] for e in events if e["kind"] == "disarmed"}
+    assert disarmed == {0, 1, 3, 4}
+    assert 2 in {e["id"] for e in events if e["kind"] == "setpoint_timeout"}  # the silent one stopped by itself
+    assert not [e for e in events if e["kind"] in ("contact", "ground_impact")]
+    traj = load_trajectory(tmp_path / "T" / "trajectory.csv", 5)
+    p = traj.positions_m
+    a, b = np.triu_indices(5, 1)
+    assert float(np.linalg.norm(p[:, a] - p[:, b], axis=-1).min()) > load_scenario(SCENARIO).formation.d_low_m
