@@ -417,6 +417,8 @@ def test_sysid_alias_and_change(make_server, clients):
            "PARAM_VALUE")
     assert values == {"SYSID_MYGCS": 200.0, "MAV_GCS_SYSID": 200.0}
     c.m.mav.param_set_send(1, 1, b"MAV_SYSID", 7, ml.MAV_PARAM_TYPE_INT16)
+    answered = c.wait(lambda m: m.param_id == "MAV_SYSID", "PARAM_VALUE")  # still from the old id
+    assert answered.param_value == 7.0 and answered.get_srcSystem() == 1
     c.sysid = 7
     hb = c.wait(lambda m: True, "HEARTBEAT")
     assert hb.get_srcSystem() == 7

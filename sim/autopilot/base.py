@@ -629,9 +629,9 @@ class Autopilot:
             self.refuse("param_set", f"Param set refused: {exc}")
             self.send_param(name)  # the unchanged value: the setter sees it did not take
             return
-        self.on_param_changed(name)
         for n in changed or [name]:
-            self.send_param(n)
+            self.send_param(n)  # before a system-id change takes effect: the setter hears the old id
+        self.on_param_changed(name)
         if changed:
             self.event("param_set", {"name": name, "value": self.params.get(name)})
 
@@ -737,11 +737,11 @@ class Autopilot:
     # setpoints ----------------------------------------------------------------------------------
     def _refuse_setpoint(self, why: str) -> None:
         self.counters["setpoints_refused"] += 1
-        if self.t - self._last_refusal_text_t >= 1.0:  # one text a second at most
+        # a refused stream would flood the link and the events file: one text + event a second at most
+        # (the counter has them all)
+        if self.t - self._last_refusal_text_t >= 1.0:
             self._last_refusal_text_t = self.t
             self.refuse("setpoint", f"Setpoint refused: {why}")
-        else:
-            self.event("refused", {"what": "setpoint", "reason": why})
 
     def _check_setpoint(self, pos: list[float] | None, vel: list[float] | None, acc: list[float] | None,
                         yaw: float | None, yaw_rate: float | None) -> str | None:
