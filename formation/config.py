@@ -145,6 +145,29 @@ class GroundControl:
     hover_tolerance_m: float
 
 
+FAULT_KINDS = ("silent", "motor", "mode", "gust")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A scripted fault for the simulator, at simulated time ``t_s`` since the simulator started.
+
+    kinds: ``silent`` (vehicle stops sending and receiving MAVLink for ``duration_s``, or for good when
+    None), ``motor`` (rotor ``motor`` drops to ``thrust_factor``), ``mode`` (switched to ``mode``, a mode
+    name of the simulated autopilot, as a pilot taking over would), ``gust`` (wind ``velocity_m_s`` NED... no:
+    mission ENU, for ``duration_s``, on ``vehicle`` or on every vehicle when None).
+    """
+
+    t_s: float
+    kind: str
+    vehicle: int | None
+    duration_s: float | None = None
+    motor: int | None = None
+    thrust_factor: float | None = None
+    mode: str | None = None
+    velocity_m_s: tuple[float, float, float] | None = None
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -159,6 +182,7 @@ class Scenario:
     safety: Safety
     gcs: GroundControl
     description: str = ""
+    faults: tuple[Fault, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -273,7 +297,7 @@ class _Reader:
 def _parse(raw: Any, path: str | Path) -> Scenario:
     r = _Reader(path)
     top = r.section(raw, "", {"name", "description", "origin", "workspace", "formation", "navigation",
-                               "human", "simulation", "vehicles", "safety", "gcs"},
+                               "human", "simulation", "vehicles", "safety", "gcs", "faults"},
                     {"name", "origin", "workspace", "formation", "navigation"})
     name = top["name"]
     if not isinstance(name, str) or not name:
@@ -463,9 +487,53 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
     if not 1 <= gcs.rate_hz <= 50:
         raise r.fail("gcs.rate_hz", f"must be within 1..50 Hz, got {gcs.rate_hz}")
 
+    faults = _parse_faults(r, top.get("faults", []), count)
     return Scenario(name=name, path=str(path), origin=origin, workspace=workspace, formation=formation,
                     navigation=navigation, human=human, simulation=simulation, vehicles=vehicles,
-                    safety=safety, gcs=gcs, description=description)
+                    safety=safety, gcs=gcs, description=description, faults=faults)
+
+
+def _parse_faults(r: _Reader, raw: Any, count: int) -> tuple[Fault, ...]:
+    if not isinstance(raw, list):
+        raise r.fail("faults", "must be a list of {t_s, kind, vehicle, ...}")
+    out = []
+    for k, item in enumerate(raw):
+        where = f"faults[{k}]"
+        item = r.section(item, where, {"t_s", "kind", "vehicle", "duration_s", "motor", "thrust_factor", "mode",
+                                       "velocity_m_s"}, {"t_s", "kind"})
+        kind = r.choice(item, "kind", where, FAULT_KINDS, "")
+        vehicle = item.get("vehicle")
+        if vehicle is not None and (isinstance(vehicle, bool) or not isinstance(vehicle, int)
+                                    or not 0 <= vehicle < count):
+            raise r.fail(f"{where}.vehicle", f"must be a vehicle index 0..{count - 1}, got {vehicle!r}")
+        if vehicle is None and kind != "gust":
+            raise r.fail(f"{where}.vehicle", f"is required for a {kind} fault")
+        duration = item.get("duration_s")
+        if duration is not None:
+            duration = r.number(item, "duration_s", where, positive=True)
+        fault = Fault(t_s=r.number(item, "t_s", where, nonneg=True), kind=kind, vehicle=vehicle, duration_s=duration)
+        if kind == "motor":
+            motor = r.integer(item, "motor", where, minimum=0)
+            if motor > 3:
+                raise r.fail(f"{where}.motor", f"must be a rotor index 0..3, got {motor}")
+            factor = r.number(item, "thrust_factor", where, default=0.0, nonneg=True)
+            if factor > 1:
+                raise r.fail(f"{where}.thrust_factor", f"must be within 0..1, got {factor}")
+            fault = Fault(fault.t_s, kind, vehicle, duration, motor=motor, thrust_factor=factor)
+        elif kind == "mode":
+            mode = item.get("mode")
+            if not isinstance(mode, str) or not mode:
+                raise r.fail(f"{where}.mode", "must be a mode name such as LOITER")
+            fault = Fault(fault.t_s, kind, vehicle, duration, mode=mode.upper())
+        elif kind == "gust":
+            if "velocity_m_s" not in item:
+                raise r.fail(f"{where}.velocity_m_s", "is required for a gust")
+            if duration is None:
+                raise r.fail(f"{where}.duration_s", "is required for a gust")
+            fault = Fault(fault.t_s, kind, vehicle, duration, velocity_m_s=r.vector(item["velocity_m_s"],
+                                                                                    f"{where}.velocity_m_s"))
+        out.append(fault)
+    return tuple(sorted(out, key=lambda f: f.t_s))
 
 
 def load_scenario(path: str | Path) -> Scenario:
