@@ -154,6 +154,24 @@ class Autopilot:
             missing.append(f"EKF flags {v.ekf_flags} lack {EKF_REQUIRED}")
         return missing
 
+    async def read_param(self, v: VehicleState, names: tuple[str, ...], timeout_s: float = 1.0,
+                         retries: int = 2) -> tuple[str, float] | None:
+        """The first of ``names`` the vehicle has (PARAM_REQUEST_READ -> PARAM_VALUE), else None."""
+        for name in names:
+            for _ in range(retries + 1):
+                fut = v.wait_message("PARAM_VALUE", lambda m, n=name: _param_name(m) == n)
+                v.link.send(mavlink2.MAVLink_param_request_read_message(v.sysid, 1, name.encode(), -1))
+                try:
+                    msg = await asyncio.wait_for(fut, timeout_s)
+                except TimeoutError:
+                    continue
+                return name, float(msg.param_value)
+        return None
+
+    async def gcs_sysid_warning(self, v: VehicleState, gcs_sysid: int) -> str | None:
+        """A warning when the vehicle expects another ground-station system id (None: fine or unknown)."""
+        return None
+
     # -- setpoints ----------------------------------------------------------------------------
     def velocity_message(self, v: VehicleState, v_frd: np.ndarray, time_boot_ms: int) -> Any:
         return mavlink2.MAVLink_set_position_target_local_ned_message(
@@ -175,6 +193,17 @@ class ArduPilot(Autopilot):
 
     def mode_name(self, v: VehicleState) -> str:
         return self.MODES.get(v.custom_mode, f"MODE_{v.custom_mode}")
+
+    async def gcs_sysid_warning(self, v: VehicleState, gcs_sysid: int) -> str | None:
+        # ArduPilot's GCS failsafe and MANUAL_CONTROL listen to MAV_GCS_SYSID (SYSID_MYGCS before 4.6)
+        got = await self.read_param(v, ("MAV_GCS_SYSID", "SYSID_MYGCS"))
+        if got is None:
+            return f"vehicle {v.sysid}: could not read MAV_GCS_SYSID / SYSID_MYGCS"
+        name, value = got
+        if int(value) != gcs_sysid:
+            return (f"vehicle {v.sysid}: {name} = {int(value)} but this ground station is system {gcs_sysid}: "
+                    "its GCS failsafe will not see our heartbeats")
+        return None
 
     def in_offboard(self, v: VehicleState) -> bool:
         return v.custom_mode == self.GUIDED
@@ -245,6 +274,13 @@ class PX4(Autopilot):
         amsl = v.plane.alt0_m + float(v.position_enu[2]) + altitude_m
         nan = math.nan
         await self.commander.command(v.link, v.sysid, MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, nan, nan, nan, amsl))
+
+
+def _param_name(msg: Any) -> str:
+    pid = msg.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode(errors="replace")
+    return pid.rstrip("\x00")
 
 
 ADAPTERS: dict[str, type[Autopilot]] = {"ardupilot": ArduPilot, "px4": PX4}

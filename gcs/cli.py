@@ -16,9 +16,13 @@ import sys
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="scenario YAML (configs/scenario1.yaml)")
+    p.epilog = ("exit codes: 0 mission complete, all landed and disarmed; 1 aborted (safety, failed command), "
+                "all landed; 2 bad arguments or scenario; 3 could not start, nothing flew; 4 some vehicle not "
+                "confirmed landed and disarmed; 130 Ctrl-C/SIGTERM, all landed")
     p.add_argument("--vehicle", action="append", default=None, metavar="URL",
-                   help="vehicle link, repeatable, in formation order (udpout:H:P, udpin:H:P, tcp:H:P, "
-                        "DEVICE,BAUD); default: vehicles.links of the config, else udpout:127.0.0.1:14540+i")
+                   help="vehicle link, repeatable, any order (vehicles are told apart by system id; "
+                        "vehicles.system_ids gives the formation order): udpout:H:P, udpin:H:P, tcp:H:P, "
+                        "DEVICE,BAUD; default: vehicles.links of the config, else udpout:127.0.0.1:14540+i")
     p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto",
                    help="autopilot strategy (auto: from each vehicle's heartbeat)")
     p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL",
@@ -31,12 +35,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="system ids allowed to send MANUAL_CONTROL (repeatable; default 255)")
     p.add_argument("--discover-timeout", type=float, default=30.0, metavar="S",
                    help="wall seconds to wait for every vehicle's first heartbeat")
+    p.add_argument("--key", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign everything sent, accept "
+                        "only correctly signed input on every link")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
 def run(args: argparse.Namespace) -> int:
     from formation.config import ConfigError, load_scenario
-    from gcs.links import LinkError, parse_url
+    from gcs.links import LinkError, load_signing_key, parse_url
     from gcs.mission import ExitCode
 
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
@@ -58,12 +65,27 @@ def run(args: argparse.Namespace) -> int:
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE
+    if args.out:
+        from pathlib import Path
+
+        old = [n for n in ("telemetry.tlog", "summary.json", "trajectory.csv") if (Path(args.out) / n).exists()]
+        if old:
+            print(f"formation gcs: --out {args.out} already holds a run ({', '.join(old)}); "
+                  "choose another directory (nothing is overwritten)", file=sys.stderr)
+            return ExitCode.USAGE
+    key = None
+    if args.key:
+        try:
+            key = load_signing_key(args.key)
+        except LinkError as exc:
+            print(f"formation gcs: {exc}", file=sys.stderr)
+            return ExitCode.USAGE
     if len(set(urls)) != len(urls):
         print(f"formation gcs: the same vehicle link is given twice: {urls}", file=sys.stderr)
         return ExitCode.USAGE
     try:
         return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.out, args.gcs_sysid,
-                               tuple(args.allow_sender or (255,)), args.discover_timeout))
+                               tuple(args.allow_sender or (255,)), args.discover_timeout, key=key))
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.STARTUP
@@ -72,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
 async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str | None = None,
               forward: list[str] | None = None, out: str | None = None, gcs_sysid: int = 255,
               allowed_senders: tuple[int, ...] = (255,), discover_timeout_s: float = 30.0,
-              status: bool = True) -> int:
+              status: bool = True, key: bytes | None = None) -> int:
     """Open everything, fly the mission, close everything; returns the exit code."""
     from formation.build import controller_from_scenario
     from gcs.commands import Commander
@@ -91,7 +113,7 @@ async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str 
                             gcs_sysid, scenario.vehicles.local_offsets_m if scenario.vehicles.position_source
                             == "local" else None, human,
                             Commander(scenario.gcs.command_timeout_s, scenario.gcs.command_retries),
-                            run_dir.tlog if run_dir else None)
+                            run_dir.tlog if run_dir else None, key=key)
     mission = Mission(scenario, station, controller_from_scenario(scenario), run_dir,
                       MissionOptions(autopilot=autopilot, discover_timeout_s=discover_timeout_s),
                       StatusLine() if status else None)

@@ -51,5 +51,5 @@ class Forwarder:
             return
         buf = msg.get_msgbuf()
         for vl in links:
-            vl.send_raw(buf)
+            vl.send_raw(buf, target)
         self.routed_in += 1

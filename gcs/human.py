@@ -8,7 +8,8 @@ the command stays continuous), and the stick vector is scaled to ``human.max_spe
 
 Frames: ``heading`` means x/y are in the leader's heading frame (forward, right); ``world`` means x
 is north and y is east (the stick's forward pointing north). z is up in both. Output is ENU.
-The operator lives in wall time, so staleness (``human.timeout_s``) is measured in wall seconds:
+r (yaw) is read but not used: the formation keeps a constant heading. The operator lives in wall
+time, so staleness (``human.timeout_s``) is measured in wall seconds:
 no packet for that long means zero input.
 """
 

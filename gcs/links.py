@@ -4,7 +4,8 @@ Supported URLs (the same spellings as pymavlink / MAVProxy):
 
 - ``udpin:HOST:PORT``   bind and listen; replies go to the last peer that sent us a packet.
 - ``udpout:HOST:PORT``  send to a fixed address (the vehicle answers whoever contacts it).
-- ``tcp:HOST:PORT``     connect as a client (ArduPilot SITL serves TCP 5760 + 10 N).
+- ``tcp:HOST:PORT``     connect as a client (ArduPilot SITL serves TCP 5760 + 10 N); a dropped
+  connection is re-established by itself (sends in between are dropped and counted).
 - ``serial:DEVICE:BAUD``, ``DEVICE:BAUD`` or ``DEVICE,BAUD`` (e.g. ``/dev/ttyUSB0,57600``).
 
 Each link owns its own pymavlink ``MAVLink`` codec object (MAVLink 2, its own sequence numbers and
@@ -21,6 +22,7 @@ import logging
 import os
 import socket
 import termios
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -88,10 +90,42 @@ _BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 1152
           if hasattr(termios, f"B{b}")}
 
 
-def new_codec(src_system: int, src_component: int = MAV_COMP_ID_MISSIONPLANNER) -> Any:
-    """A fresh MAVLink 2 codec (own sequence numbers and parser state)."""
+SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 00:00 UTC; signing timestamps count 10 us from there
+
+
+def load_signing_key(path: str) -> bytes:
+    """A MAVLink 2 signing key file: 32 raw bytes or 64 hex digits. Errors never show the content."""
+    try:
+        data = open(path, "rb").read()  # noqa: SIM115 - tiny file
+    except OSError as exc:
+        raise LinkError(f"--key {path}: cannot read file: {exc.strerror or exc}") from exc
+    if len(data) == 32:
+        return data
+    try:
+        text = data.decode("ascii").strip()
+        key = bytes.fromhex(text) if len(text) == 64 else b""
+    except (UnicodeDecodeError, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise LinkError(f"--key {path}: must hold exactly 32 bytes (or 64 hex digits); it has {len(data)} bytes")
+    return key
+
+
+def new_codec(src_system: int, src_component: int = MAV_COMP_ID_MISSIONPLANNER, key: bytes | None = None,
+              link_id: int = 0) -> Any:
+    """A fresh MAVLink 2 codec (own sequence numbers and parser state).
+
+    With ``key``: every outgoing message is signed (``link_id`` tells this link's stream apart, the
+    timestamp starts at the wall clock and only grows) and only correctly signed input is accepted;
+    anything else becomes BAD_DATA and is counted, never dispatched."""
     mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
     mav.robust_parsing = True  # garbage bytes become BAD_DATA instead of exceptions
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = link_id & 0xFF
+        mav.signing.timestamp = int(max(time.time() - SIGNING_EPOCH_S, 0.0) * 100_000)
+        mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: False  # refuse, but count it
     return mav
 
 
@@ -99,10 +133,11 @@ class Link:
     """One MAVLink transport with its own codec. Use :func:`open_link` to create one."""
 
     def __init__(self, url: str, address: LinkAddress, src_system: int,
-                 on_message: MessageHandler | None = None, tlog: Any | None = None) -> None:
+                 on_message: MessageHandler | None = None, tlog: Any | None = None,
+                 key: bytes | None = None, link_id: int = 0) -> None:
         self.url = url
         self.address = address
-        self.mav = new_codec(src_system)
+        self.mav = new_codec(src_system, key=key, link_id=link_id)
         self.on_message = on_message
         self.tlog = tlog
         self.rx_messages = 0
@@ -114,15 +149,18 @@ class Link:
         self.closed = False
         self._transport: Any = None
         self._peer: tuple[str, int] | None = None
+        self._peer_of: dict[int, tuple[str, int]] = {}  # udpin: where each system id talks from
         self._fd: int | None = None
         self._out_buf = bytearray()
+        self.reconnects = 0
+        self._reconnect_task: asyncio.Task | None = None
 
     def __repr__(self) -> str:
         return f"Link({self.url})"
 
     # -- receive ------------------------------------------------------------------------------
-    def feed(self, data: bytes) -> None:
-        """Decode received bytes and dispatch every complete message."""
+    def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
+        """Decode received bytes and dispatch every complete message (``addr``: UDP source)."""
         self.rx_bytes += len(data)
         try:
             msgs = self.mav.parse_buffer(data)
@@ -137,6 +175,8 @@ class Link:
                 self.rx_bad += 1
                 continue
             self.rx_messages += 1
+            if addr is not None:
+                self._peer_of[msg.get_srcSystem()] = addr
             if self.tlog is not None:
                 self.tlog.write(msg.get_msgbuf())
             if self.on_message is not None:
@@ -152,22 +192,27 @@ class Link:
         buf = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send() would)
         self.mav.total_packets_sent += 1
-        self.send_raw(buf)
+        self.send_raw(buf, getattr(msg, "target_system", getattr(msg, "target", 0)))
         return buf
 
-    def send_raw(self, buf: bytes) -> None:
-        """Send already-packed bytes (used to relay other systems' messages unchanged)."""
+    def send_raw(self, buf: bytes, target: int | None = None) -> None:
+        """Send already-packed bytes (used to relay other systems' messages unchanged).
+
+        On a ``udpin`` link that several systems talk to (a router, a simulator sending every
+        vehicle to one port), a message for ``target`` goes to the address that system talks
+        from; broadcasts (0 / no target) go to every known address.
+        """
         if self.closed:
             self.tx_dropped += 1
             return
-        if not self._write(buf):
+        if not self._write(buf, target):
             self.tx_dropped += 1
             return
         self.tx_messages += 1
         if self.tlog is not None:
             self.tlog.write(buf)
 
-    def _write(self, buf: bytes) -> bool:
+    def _write(self, buf: bytes, target: int | None = None) -> bool:
         kind = self.address.kind
         try:
             if kind == "udpout":
@@ -175,8 +220,17 @@ class Link:
             elif kind == "udpin":
                 if self._peer is None:
                     return False
-                self._transport.sendto(buf, self._peer)
+                addr = self._peer_of.get(target) if target else None
+                if addr is not None:
+                    self._transport.sendto(buf, addr)
+                elif target or len(self._peer_of) <= 1:
+                    self._transport.sendto(buf, self._peer)
+                else:
+                    for a in set(self._peer_of.values()):
+                        self._transport.sendto(buf, a)
             elif kind == "tcp":
+                if self._transport is None:
+                    return False
                 self._transport.write(buf)
             else:
                 return self._serial_write(buf)
@@ -236,6 +290,8 @@ class Link:
         if self.closed:
             return
         self.closed = True
+        if self._reconnect_task is not None:
+            self._reconnect_task.cancel()
         if self._transport is not None:
             self._transport.close()
         if self._fd is not None:
@@ -246,7 +302,9 @@ class Link:
             self._fd = None
 
     def stats(self) -> dict[str, int]:
+        sg = self.mav.signing
         return {"rx_messages": self.rx_messages, "rx_bad": self.rx_bad, "rx_bytes": self.rx_bytes,
+                "rx_bad_signature": sg.badsig_count, "rx_unsigned_rejected": sg.reject_count,
                 "tx_messages": self.tx_messages, "tx_dropped": self.tx_dropped,
                 "handler_errors": self.handler_errors}
 
@@ -258,7 +316,9 @@ class _Datagram(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.link.address.kind == "udpin":
             self.link._peer = addr
-        self.link.feed(data)
+            self.link.feed(data, addr)
+        else:
+            self.link.feed(data)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable on udpout before the vehicle is up: expected, not fatal
@@ -273,16 +333,44 @@ class _Stream(asyncio.Protocol):
         self.link.feed(data)
 
     def connection_lost(self, exc: Exception | None) -> None:
-        if not self.link.closed:
-            log.error("%s: connection lost: %s", self.link.url, exc or "closed by peer")
-            self.link.closed = True
+        link = self.link
+        if link.closed or link._transport is not getattr(self, "transport", link._transport):
+            return
+        log.error("%s: connection lost (%s); reconnecting", link.url, exc or "closed by peer")
+        link.reconnects += 1
+        link._transport = None  # sends are dropped (and counted) until the connection is back
+        link._reconnect_task = asyncio.get_running_loop().create_task(_reconnect(link))
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport
+
+
+async def _tcp_connect(link: Link) -> None:
+    loop = asyncio.get_running_loop()
+    addr = link.address
+    link._transport, _ = await loop.create_connection(lambda: _Stream(link), addr.host, addr.port)
+    sock = link._transport.get_extra_info("socket")
+    if sock is not None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+async def _reconnect(link: Link) -> None:
+    """A TCP link (ArduPilot SITL, a telemetry radio bridge) comes back by itself: keep trying."""
+    while not link.closed:
+        try:
+            await _tcp_connect(link)
+            log.warning("%s: reconnected", link.url)
+            return
+        except OSError:
+            await asyncio.sleep(0.5)
 
 
 async def open_link(url: str, src_system: int = 255, on_message: MessageHandler | None = None,
-                    tlog: Any | None = None, connect_timeout_s: float = 10.0) -> Link:
+                    tlog: Any | None = None, connect_timeout_s: float = 10.0, key: bytes | None = None,
+                    link_id: int = 0) -> Link:
     """Open a link; raises LinkError (naming the URL) when it cannot be opened."""
     addr = parse_url(url)
-    link = Link(url, addr, src_system, on_message, tlog)
+    link = Link(url, addr, src_system, on_message, tlog, key, link_id)
     loop = asyncio.get_running_loop()
     try:
         if addr.kind in ("udpin", "udpout"):
@@ -299,16 +387,12 @@ async def open_link(url: str, src_system: int = 255, on_message: MessageHandler 
             deadline = loop.time() + connect_timeout_s
             while True:
                 try:
-                    link._transport, _ = await loop.create_connection(lambda: _Stream(link), addr.host,
-                                                                      addr.port)
+                    await _tcp_connect(link)
                     break
                 except OSError as exc:
                     if loop.time() > deadline:
                         raise LinkError(f"{url}: cannot connect within {connect_timeout_s} s: {exc}") from exc
                     await asyncio.sleep(0.5)
-            sock = link._transport.get_extra_info("socket")
-            if sock is not None:
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         else:
             link._fd = _open_serial(addr.device, addr.baud)
             loop.add_reader(link._fd, link._serial_read)

@@ -115,7 +115,6 @@ class Mission:
         self.interrupted = False
         self.result_reason = ""
         self._abort_event = asyncio.Event()
-        self._pre_rows: list[tuple[float, np.ndarray]] = []
         self._log_trajectory = True
         self.need_ekf: list[bool] = []
         self.summary: dict[str, Any] | None = None
@@ -194,14 +193,17 @@ class Mission:
                 disc.cancel()
                 self.result_reason = self.abort.reason if self.abort else "stopped"
                 self.event(f"stopped before every vehicle was found: {self.result_reason}")
+                self._write_summary()
                 return ExitCode.INTERRUPTED if self.interrupted else ExitCode.STARTUP
             stop.cancel()
             self.vehicles = disc.result()
             self.adapters = [adapter_for(v.autopilot, self.opt.autopilot, self.station.commander)
                              for v in self.vehicles]
         except (StartupError, ValueError) as exc:
+            stop.cancel()
             self.result_reason = str(exc)
             self.event(f"start-up failed: {exc}")
+            self._write_summary()
             return ExitCode.STARTUP
         self.station.started = True
         self.station.mission_clock = self._mission_clock
@@ -212,6 +214,7 @@ class Mission:
         if already:
             self.result_reason = f"vehicle(s) {already} already armed: refusing to take over a flying vehicle"
             self.event(self.result_reason)
+            self._write_summary()
             return ExitCode.STARTUP
 
         fly = asyncio.create_task(self._fly(), name="fly")
@@ -220,12 +223,14 @@ class Mission:
         completed = False
         try:
             await asyncio.wait({fly, stop}, return_when=asyncio.FIRST_COMPLETED)
-            if fly.done() and fly.exception() is None:
+            if fly.done() and fly.exception() is None and self.abort is None:
                 completed = True
-            elif fly.done():
+            elif fly.done() and fly.exception() is not None:
                 exc = fly.exception()
-                level = Level.HOLD
-                self.flag_abort(level, f"{type(exc).__name__}: {exc}")
+                if isinstance(exc, MissionAbort):
+                    self.flag_abort(exc.level, exc.reason)
+                else:
+                    self.flag_abort(Level.HOLD, f"{type(exc).__name__}: {exc}")
             else:
                 fly.cancel()
                 try:
@@ -282,6 +287,10 @@ class Mission:
             if r:
                 self.event(f"vehicle {v.sysid}: refused optional telemetry {r}; readiness without it")
             self.need_ekf.append("EKF_STATUS_REPORT" in a.telemetry(g.rate_hz, local) and "EKF_STATUS_REPORT" not in r)
+        for w in await asyncio.gather(*[a.gcs_sysid_warning(v, self.station.gcs_sysid)
+                                         for v, a in zip(vs, ads, strict=True)]):
+            if w:
+                self.event(f"warning: {w}")
         await self._all([wait_until(v, lambda v=v: v.clock.valid and v.position_enu is not None
                                     and v.yaw_ned_rad is not None, 10.0, "position and attitude telemetry")
                          for v in vs])
@@ -348,7 +357,6 @@ class Mission:
 
         self.t_engage = self.pacer.dt_s * math.ceil(vs[0].clock.now_s() / self.pacer.dt_s)
         self.ctrl.engage(0.0)
-        self._flush_pre_rows()
         self.stream_mode = "formation"
         self._enter(Phase.ENGAGED, f"formation engaged (t = 0 of rho(t)); feed-forward "
                                    f"{sc.formation.feedforward}; {len(self.waypoints_reached)} waypoints")
@@ -440,7 +448,8 @@ class Mission:
             try:
                 self._tick(t, dt)
             except Exception as exc:
-                log.exception("control tick failed")
+                if self.abort is None:
+                    log.exception("control tick failed")
                 self.flag_abort(Level.HOLD, f"control tick failed: {type(exc).__name__}: {exc}")
                 self.stream_mode = "hold" if self.stream_mode == "formation" else self.stream_mode
 
@@ -457,6 +466,8 @@ class Mission:
         v_enu: np.ndarray | None = None
         if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
             mode = None  # cannot command without every position and heading (the supervisor acts)
+        if mode == "formation" and t < self.t_engage - 1e-9:
+            mode = "hover"  # a late tick from before engagement: rho(t) starts at t = 0, not before
         if mode == "formation":
             tm = t - self.t_engage
             u = self.human.velocity_enu(vs[0].yaw_ned_rad) if self.human is not None else np.zeros(3)
@@ -524,18 +535,12 @@ class Mission:
         return ages
 
     def _log_row(self, t: float, p: np.ndarray) -> None:
-        if self.run_dir is None or not self._log_trajectory or not np.all(np.isfinite(p)):
+        # the engaged window only, in mission time (t = 0 at engagement), like every run directory;
+        # take-off and landing are in telemetry.tlog
+        if (self.run_dir is None or not self._log_trajectory or self.t_engage is None or t < self.t_engage - 1e-9
+                or not np.all(np.isfinite(p))):
             return
-        if self.t_engage is None:
-            self._pre_rows.append((t, p.copy()))
-        else:
-            self.run_dir.trajectory(t - self.t_engage, p)
-
-    def _flush_pre_rows(self) -> None:
-        if self.run_dir is not None and self.t_engage is not None:
-            for t, p in self._pre_rows:
-                self.run_dir.trajectory(t - self.t_engage, p)
-        self._pre_rows.clear()
+        self.run_dir.trajectory(t - self.t_engage, p)
 
     # -- status and summary -------------------------------------------------------------------
     def status_text(self) -> str:
@@ -572,6 +577,7 @@ class Mission:
             "ticks": self.pacer.ticks if self.pacer else 0,
             "ticks_skipped": self.pacer.skipped if self.pacer else 0,
             "human": self.human.counters() if self.human is not None else None,
+            "links": self.station.link_stats(),
             "autopilots": [a.name for a in self.adapters],
             "autopilot": (self.adapters[0].name if len({a.name for a in self.adapters}) == 1
                           else [a.name for a in self.adapters]) if self.adapters else None,

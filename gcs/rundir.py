@@ -1,10 +1,12 @@
 """The run directory of ``formation gcs --out DIR`` and the live terminal status.
 
-Files (mission ENU frame; ``t_s`` is mission time in the vehicles' clock, 0 = engagement, negative
-before it):
+Files (mission ENU frame; ``t_s`` is mission time in the vehicles' clock, 0 = engagement; the CSV
+files cover the engaged window up to the start of landing, take-off and landing are in the tlog):
 
 - ``telemetry.tlog``   every MAVLink message in and out (pymavlink tlog format);
 - ``trajectory.csv``   ``t_s,id,x_m,y_m,z_m`` (ground-station estimates, every control tick);
+  ``summary.json`` adds ``t_engage_vehicle_s`` (the leader's clock at engagement, the time base of
+  a simulator's truth log) and ``t_land_s`` (mission time when landing began);
 - ``edges.csv``        ``t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m`` (engaged ticks);
 - ``commands.csv``     ``t_s,id,vx_m_s,vy_m_s,vz_m_s,human_x_m_s,human_y_m_s,human_z_m_s,human_weight``
   (world-frame velocity commands; human = raw u(t) and r(p));

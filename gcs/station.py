@@ -36,7 +36,8 @@ class GroundStation:
     def __init__(self, system_ids: tuple[int, ...], plane: TangentPlane, gcs_sysid: int = 255,
                  local_offsets: tuple[tuple[float, float, float], ...] | None = None,
                  human: HumanInput | None = None, commander: Commander | None = None,
-                 tlog: Any | None = None, event: Callable[[str], None] | None = None) -> None:
+                 tlog: Any | None = None, event: Callable[[str], None] | None = None,
+                 key: bytes | None = None) -> None:
         self.system_ids = tuple(system_ids)
         self.plane = plane
         self.gcs_sysid = gcs_sysid
@@ -44,6 +45,7 @@ class GroundStation:
         self.human = human
         self.commander = commander or Commander()
         self.tlog = tlog
+        self.key = key  # MAVLink 2 signing on every link (None: unsigned)
         self.event = event or (lambda s: log.info(s))
         self.links: list[Link] = []
         self.joystick_links: list[Link] = []
@@ -60,16 +62,25 @@ class GroundStation:
         self.started = False  # after start-up, conflicts no longer abort
 
     # -- links --------------------------------------------------------------------------------
+    def _link_id(self) -> int:
+        return len(self.links) + len(self.joystick_links) + len(self.forwarder.links)
+
     async def open_vehicle_links(self, urls: list[str]) -> None:
         for url in urls:
-            self.links.append(await open_link(url, self.gcs_sysid, self._on_vehicle_message, self.tlog))
+            self.links.append(await open_link(url, self.gcs_sysid, self._on_vehicle_message, self.tlog,
+                                              key=self.key, link_id=self._link_id()))
 
     async def open_joystick(self, url: str) -> None:
-        self.joystick_links.append(await open_link(url, self.gcs_sysid, self._on_joystick_message, self.tlog))
+        self.joystick_links.append(await open_link(url, self.gcs_sysid, self._on_joystick_message, self.tlog,
+                                                   key=self.key, link_id=self._link_id()))
 
     async def open_forward(self, url: str) -> None:
-        link = await open_link(url, self.gcs_sysid, self.forwarder.on_message, self.tlog)
+        link = await open_link(url, self.gcs_sysid, self.forwarder.on_message, self.tlog, key=self.key,
+                               link_id=self._link_id())
         self.forwarder.add(link)
+
+    def link_stats(self) -> dict[str, dict[str, int]]:
+        return {link.url: link.stats() for link in self.links + self.joystick_links + self.forwarder.links}
 
     def start_heartbeat(self) -> None:
         self._tasks.append(asyncio.create_task(self._heartbeat(), name="gcs-heartbeat"))

@@ -149,6 +149,7 @@ class VehicleState:
         self.statustext: deque[str] = deque(maxlen=20)
         self.acks: list[Any] = []
         self._hb_waiters: list[asyncio.Future] = []
+        self._msg_waiters: list[tuple[str, Any, asyncio.Future]] = []
 
     def __repr__(self) -> str:
         return f"Vehicle(sysid={self.sysid}, link={getattr(self.link, 'url', self.link)})"
@@ -191,6 +192,13 @@ class VehicleState:
         self._hb_waiters.append(fut)
         return fut
 
+    def wait_message(self, msg_type: str, predicate: Any = None) -> asyncio.Future:
+        """A future for the next message of ``msg_type`` (for which ``predicate(msg)`` holds).
+        Register it before sending the request that it answers."""
+        fut = asyncio.get_running_loop().create_future()
+        self._msg_waiters.append((msg_type, predicate, fut))
+        return fut
+
     # -- message dispatch ---------------------------------------------------------------------
     def handle(self, msg: Any, wall_s: float | None = None) -> None:
         wall = time.monotonic() if wall_s is None else wall_s
@@ -203,6 +211,17 @@ class VehicleState:
         handler = _HANDLERS.get(mtype)
         if handler is not None:
             handler(self, msg)
+        if self._msg_waiters:
+            keep = []
+            for entry in self._msg_waiters:
+                want, pred, fut = entry
+                if fut.done():
+                    continue
+                if want == mtype and (pred is None or pred(msg)):
+                    fut.set_result(msg)
+                else:
+                    keep.append(entry)
+            self._msg_waiters = keep
 
     def _on_heartbeat(self, msg: Any) -> None:
         self.autopilot = msg.autopilot

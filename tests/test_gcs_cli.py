@@ -34,6 +34,11 @@ def test_cli_rejects_bad_input_with_usage_code(tmp_path):
     assert r.returncode == ExitCode.USAGE and "given twice" in r.stderr
     r = run_cli("configs/scenario1.yaml", "--gcs-sysid", "0")
     assert r.returncode == ExitCode.USAGE and "--gcs-sysid" in r.stderr
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "summary.json").write_text("{}")
+    r = run_cli("configs/scenario1.yaml", "--out", str(tmp_path / "old"))
+    assert r.returncode == ExitCode.USAGE and "already holds a run (summary.json)" in r.stderr
+    assert (tmp_path / "old" / "summary.json").read_text() == "{}"
     r = run_cli("configs/scenario1.yaml", "--joystick", "ftp:nowhere")
     assert r.returncode == ExitCode.USAGE and "unknown link type" in r.stderr
 

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 
 FORMATION = str(Path(sys.executable).with_name("formation"))
 SCENARIO = "configs/scenario1.yaml"
-SPEEDUP = 3
+SPEEDUP = 5
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
@@ -37,9 +37,9 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
             proc.wait(5)
 
 
-def start_sim(tmp: Path, port: int, autopilot: str = "ardupilot") -> subprocess.Popen:
+def start_sim(tmp: Path, port: int, autopilot: str = "ardupilot", *extra: str) -> subprocess.Popen:
     return subprocess.Popen([FORMATION, "sim", "--count", "5", "--world", SCENARIO, "--speedup", str(SPEEDUP),
-                             "--base-port", str(port), "--autopilot", autopilot, "--log", str(tmp / "T")],
+                             "--base-port", str(port), "--autopilot", autopilot, "--log", str(tmp / "T"), *extra],
                             stdout=open(tmp / "sim.out", "w"), stderr=subprocess.STDOUT)
 
 
@@ -120,10 +120,14 @@ def test_scenario1_flies_to_completion_over_mavlink(tmp_path, autopilot, port):
 
 
 def test_sigkill_midflight_leaves_vehicles_holding(tmp_path):
+    """Also flown with MAVLink 2 signing on both sides: the vehicles accept only signed commands."""
     port = 26440
-    sim = start_sim(tmp_path, port)
-    gcs = subprocess.Popen(gcs_cmd(tmp_path, port, "--joystick", "none"), stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
+    key = tmp_path / "signing.key"
+    key.write_bytes(bytes(range(100, 132)))
+    key.chmod(0o600)
+    sim = start_sim(tmp_path, port, "ardupilot", "--key", str(key))
+    gcs = subprocess.Popen(gcs_cmd(tmp_path, port, "--joystick", "none", "--key", str(key)),
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         log = tmp_path / "G" / "events.log"
         deadline = time.monotonic() + 120

@@ -63,6 +63,7 @@ class FakeVehicle:
         self.manual_control: list = []
         self.events: list[tuple[float, str]] = []
         self.sock: socket.socket | None = None
+        self.params: dict[str, float] = {"MAV_GCS_SYSID": 255.0, "SYSID_MYGCS": 255.0}
 
     # -- I/O --------------------------------------------------------------------------------
     def open(self) -> None:
@@ -142,6 +143,12 @@ class FakeVehicle:
             self.vel_cmd = np.array([east, north, -m.vz])
             self.last_sp_t = self.t
             self.takeoff_alt = None
+        elif t == "PARAM_REQUEST_READ" and m.target_system == self.sysid:
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            if name in self.params:
+                names = sorted(self.params)
+                self.send(mavlink2.MAVLink_param_value_message(name.encode(), self.params[name], 6, len(names),
+                                                               names.index(name)))
         elif t == "MANUAL_CONTROL":
             self.manual_control.append(m)
 

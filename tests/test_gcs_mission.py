@@ -85,6 +85,7 @@ def test_short_mission_completes_lands_and_writes_run_dir(tmp_path, autopilot, p
     traj = read_csv(out / "trajectory.csv")
     assert set(traj[:, 1].astype(int)) == set(range(5))
     t_vals = np.unique(traj[:, 0])
+    assert 0.0 <= t_vals[0] < 0.1 and t_vals[-1] == pytest.approx(summary["t_land_s"], abs=0.5)
     cent = np.array([traj[traj[:, 0] == t][:, 2:5].mean(axis=0) for t in t_vals[t_vals >= 0]])
     assert np.min(np.linalg.norm(cent - wp, axis=1)) <= 1.0
     edges = read_csv(out / "edges.csv")
@@ -130,11 +131,14 @@ def test_vehicle_switched_out_of_guided_makes_all_land(tmp_path):
 
     def setup(fakes):
         fakes[2].switch_mode_at_s = (26.0, 5)  # a pilot takes over in LOITER
+        fakes[1].params["MAV_GCS_SYSID"] = 200.0  # expects another ground station: warned, not fatal
 
     code, fakes, min_pair = run_mission(sc, 26030, out, setup=setup)
     events = (out / "events.log").read_text()
     assert code == ExitCode.ABORTED, events
     assert "vehicle 3 lost: left the offboard mode (now LOITER)" in events
+    assert "warning: vehicle 2: MAV_GCS_SYSID = 200 but this ground station is system 255" in events
+    assert events.count("MAV_GCS_SYSID") == 1
     assert all(not f.armed and f.on_ground() for f in fakes)
     assert min_pair > sc.formation.d_low_m
 
@@ -166,6 +170,8 @@ def test_missing_vehicle_is_a_startup_error_naming_it(tmp_path):
     events = (tmp_path / "run" / "events.log").read_text()
     assert "system id(s) [5]" in events
     assert all(not f.armed for f in fakes)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["mission_complete"] is False and "system id(s) [5]" in summary["exit_reason"]
 
 
 def test_same_sysid_on_two_links_is_a_startup_error_naming_both(tmp_path):
@@ -198,7 +204,12 @@ def _joystick_sender(port: int, sender: int, target: int, x: int = 0, y: int = 0
         mav = m2.MAVLink(None, srcSystem=sender, srcComponent=190)
         rx = m2.MAVLink(None)
         try:
+            stop_at = None
             for _ in range(25 * 8):
+                if stop_at is None and replies:
+                    stop_at = asyncio.get_running_loop().time() + 0.8  # push for ~4 s of mission time
+                if stop_at is not None and asyncio.get_running_loop().time() > stop_at:
+                    break
                 s.sendto(m2.MAVLink_manual_control_message(target, x, y, 500, 0, 0).pack(mav), ("127.0.0.1", port))
                 mav.seq = (mav.seq + 1) % 256
                 await asyncio.sleep(0.04)
@@ -258,5 +269,11 @@ def test_manual_control_changes_route_only_from_allowed_sender_to_leader(tmp_pat
     # every sender hears the mission clock once the formation is engaged (formation joystick --clock gcs)
     t = [v for n, v in replies["accepted"] if n == "mission_t"]
     assert len(t) > 20 and t == sorted(t) and t[0] >= -0.1
+    # stale input stops mattering: zero within human.timeout_s (wall; x5 in mission time here) of the last packet
+    cmds = acc[1]
+    t_last = t[-1]
+    after = cmds[cmds[:, 0] > t_last + sc.human.timeout_s * 5.0 + 0.5]
+    assert len(after) > 10 and np.all(after[:, 5:8] == 0.0)
+    assert np.any(cmds[cmds[:, 0] <= t_last][:, 6] > 0)
     # the route: pushed north, the leader goes further north than without the push
     assert np.max(acc[2][:, 3]) > max(np.max(fol[2][:, 3]), np.max(stra[2][:, 3])) + 1.0

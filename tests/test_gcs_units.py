@@ -76,6 +76,83 @@ def test_udpin_replies_to_last_peer_and_counts_bad_bytes():
     asyncio.run(main())
 
 
+def test_udpin_with_several_systems_sends_each_its_own_messages():
+    async def main():
+        link = await open_link("udpin:127.0.0.1:26203", 255, lambda lk, m: None)
+        socks = {}
+        for sysid in (1, 2):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+            mav = m2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+            s.sendto(m2.MAVLink_heartbeat_message(2, 3, 0, 4, 3, 3).pack(mav), ("127.0.0.1", 26203))
+            socks[sysid] = s
+        await asyncio.sleep(0.1)
+        link.send(m2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0))
+        link.send(m2.MAVLink_command_long_message(2, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0))
+        link.send(m2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))  # broadcast: both
+        await asyncio.sleep(0.1)
+        got = {}
+        for sysid, s in socks.items():
+            rx = m2.MAVLink(None)
+            msgs = []
+            while True:
+                try:
+                    msgs += rx.parse_buffer(s.recv(1000)) or []
+                except BlockingIOError:
+                    break
+            got[sysid] = [(m.get_type(), getattr(m, "command", None)) for m in msgs]
+            s.close()
+        link.close()
+        return got
+
+    got = asyncio.run(main())
+    assert got == {1: [("COMMAND_LONG", 400), ("HEARTBEAT", None)], 2: [("COMMAND_LONG", 176), ("HEARTBEAT", None)]}
+
+
+def test_signed_link_accepts_only_correctly_signed_input(tmp_path):
+    from gcs.links import load_signing_key
+
+    key = bytes(range(32))
+    (tmp_path / "k.hex").write_text(key.hex() + "\n")
+    assert load_signing_key(str(tmp_path / "k.hex")) == key
+    (tmp_path / "bad").write_bytes(b"short")
+    with pytest.raises(LinkError, match="must hold exactly 32 bytes"):
+        load_signing_key(str(tmp_path / "bad"))
+
+    async def main():
+        got = []
+        link = await open_link("udpin:127.0.0.1:26204", 255, lambda lk, m: got.append(m.get_srcSystem()), key=key,
+                               link_id=3)
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        for sysid, k in ((1, key), (2, None), (3, bytes(32))):  # right key, unsigned, wrong key
+            mav = m2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+            if k is not None:
+                mav.signing.secret_key = k
+                mav.signing.sign_outgoing = True
+                mav.signing.timestamp = int((__import__("time").time() - 1420070400) * 100_000)  # 10 us since 2015
+            s.sendto(m2.MAVLink_heartbeat_message(2, 3, 0, 4, 3, 3).pack(mav), ("127.0.0.1", 26204))
+        await asyncio.sleep(0.1)
+        link.send(m2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        await asyncio.sleep(0.05)
+        reply = s.recv(1000)
+        stats = link.stats()
+        link.close()
+        s.close()
+        return got, reply, stats
+
+    got, reply, stats = asyncio.run(main())
+    assert got == [1]
+    assert stats["rx_bad"] == 2 and stats["rx_bad_signature"] == 1 and stats["rx_unsigned_rejected"] >= 1
+    # what we send is signed (incompat flag 1, 13-byte signature, link id 3) and verifies with the key
+    assert reply[2] & 1 and reply[-13] == 3
+    rx = m2.MAVLink(None)
+    rx.signing.secret_key = key
+    assert rx.parse_buffer(reply)[0].get_type() == "HEARTBEAT" and rx.signing.goodsig_count == 1
+
+
 def test_tcp_and_serial_links_carry_mavlink():
     async def main():
         got = []
@@ -110,6 +187,35 @@ def test_tcp_and_serial_links_carry_mavlink():
         os.close(slave)
 
     asyncio.run(main())
+
+
+def test_tcp_link_reconnects_after_the_peer_drops_it():
+    async def main():
+        got = []
+        accepted = []
+
+        async def serve(reader, writer):
+            accepted.append(1)
+            writer.write(m2.MAVLink_heartbeat_message(2, 3, 0, len(accepted), 3, 3).pack(VEH))
+            await writer.drain()
+            if len(accepted) == 1:
+                writer.close()  # the first connection drops at once
+            else:
+                await reader.read(1000)
+
+        server = await asyncio.start_server(serve, "127.0.0.1", 26205)
+        link = await open_link("tcp:127.0.0.1:26205", 255, lambda lk, m: got.append(m.custom_mode))
+        for _ in range(40):
+            await asyncio.sleep(0.05)
+            if len(got) >= 2:
+                break
+        reconnects = link.reconnects
+        link.close()
+        server.close()
+        return got, reconnects
+
+    got, reconnects = asyncio.run(main())
+    assert got == [1, 2] and reconnects == 1
 
 
 def test_open_link_errors_name_the_url():
@@ -354,7 +460,7 @@ class RawLink:
         self.url = url
         self.raw = []
 
-    def send_raw(self, buf):
+    def send_raw(self, buf, target=None):
         self.raw.append(bytes(buf))
 
 
