@@ -75,6 +75,8 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     from formation.config import load_scenario
 
     scenario = load_scenario(config)
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} already holds files: give a new or empty --out directory (nothing is overwritten)")
     out.mkdir(parents=True, exist_ok=True)
     truth, gcs_dir = out / "truth", out / "gcs"
     cmd = _formation_cmd()
