@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set up .venv (if needed) and run the main demo. Extra arguments go to the demo command.
+# Set up .venv (if needed) and run the main demo: five simulated quadrotors, the ground station and the
+# scripted joystick of scenario 2. Extra arguments go to `formation demo` (e.g. --scenario 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ]; then
@@ -7,8 +8,4 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 .venv/bin/python -m pip install -q -e .
-if .venv/bin/formation demo --help >/dev/null 2>&1; then
-    exec .venv/bin/formation demo "$@"
-fi
-# until the multi-process demo exists: the in-process closed loop of scenario 1
-exec .venv/bin/formation simulate configs/scenario1.yaml --out runs/simulate-scenario1 "$@"
+exec .venv/bin/formation demo "$@"
