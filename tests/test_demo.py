@@ -14,7 +14,7 @@ from formation.demo import run_demo
 from formation.metrics import load_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEEDUP = 8.0
+SPEEDUP = 5.0
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +54,16 @@ def test_scenario2_route_differs_from_scenario1(demos) -> None:
     deviation = np.linalg.norm(b[:, None, :] - a[None, :, :], axis=-1).min(axis=1)
     assert deviation.max() >= 3.0
     assert demos["scenario2"].summary["human_input_s"] > 10
+
+
+def test_waypoint_times_match_at_speedup_1(demos, tmp_path: Path) -> None:
+    """Issue 4: paced by the vehicles' clock, the flight at --speedup 1 matches the one at 5 within 5 %."""
+    slow = run_demo(ROOT / "configs" / "scenario1.yaml", tmp_path / "x1", speedup=1.0, base_port=33400,
+                    joystick_port=33500, progress=False)
+    assert slow.summary["mission_complete"] and slow.contacts == []
+    fast = demos["scenario1"].summary["waypoints_reached_s"]
+    for t1, t5 in zip(slow.summary["waypoints_reached_s"], fast, strict=True):
+        assert abs(t5 - t1) <= 0.05 * t1
 
 
 def test_demo_refuses_a_used_output_directory(tmp_path: Path) -> None:
