@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("formation.simulate", "fly a scenario in-process (no network) and write a run directory"),
     "sim": ("sim.cli", "run simulated MAVLink quadrotors on UDP ports"),
     "gcs": ("gcs.cli", "fly the formation over MAVLink"),
+    "netem": ("sim.netem", "UDP relay that impairs a link (loss, outages, delay, jitter, duplicates, reordering)"),
     "report": ("formation.report", "draw the plots of a run directory"),
     "demo": ("formation.demo", "fly the paper's mission with simulated vehicles, the ground station and the joystick"),
     "bench": ("formation.bench", "benchmarks against the tools users would pick instead"),

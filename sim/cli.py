@@ -1,17 +1,27 @@
 """``formation sim``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM.
 
 The only place in ``sim/`` that reads a scenario config (``--world``): it is loaded with
-:func:`formation.config.load_scenario` and turned into a :class:`sim.world.World` here.
+:func:`formation.config.load_scenario` and turned into a :class:`sim.world.World` here, with its
+``faults:`` timeline (applied at their simulated times, see :mod:`sim.faults`).
+
+Link impairments (``--loss``, ``--burst-loss``, ``--burst-every``, ``--delay-ms``, ``--jitter-ms``,
+``--duplicate``, ``--reorder``; :mod:`sim.impair`) act on every vehicle's link, or only on those
+named by ``--impair-vehicle I`` (repeatable); seeded by ``--seed``. Their delays and outages run in
+SIMULATED time: a run at ``--speedup K`` is the same flight as one in real time.
+``--key FILE`` turns MAVLink 2 signing on from boot (:mod:`sim.signing`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import signal
 import sys
 import threading
 from typing import Any
+
+from sim.impair import add_impairment_arguments, spec_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,6 +52,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="white noise on reported positions, metres (default 0)")
     parser.add_argument("--gps-quantum", type=float, default=0.0, metavar="STEP_M",
                         help="round reported positions to this step, metres (default 0: off)")
+    parser.add_argument("--key", metavar="FILE", default=None,
+                        help="MAVLink 2 signing from boot with this 32-byte key file (raw or 64 hex digits): "
+                             "only correctly signed input is accepted, telemetry is signed")
+    parser.add_argument("--no-faults", action="store_true",
+                        help="ignore the --world scenario's faults: timeline")
+    add_impairment_arguments(parser, what="vehicle link")
+    parser.add_argument("--impair-vehicle", metavar="I", type=int, action="append", default=None,
+                        help="apply the impairments only to vehicle index I (0-based; repeatable; default: all)")
 
 
 def _fail(msg: str) -> int:
@@ -65,12 +83,15 @@ def build_server(args: argparse.Namespace) -> Any:
         from formation.config import load_scenario
 
         world = world_from_scenario(load_scenario(args.world))
+        if getattr(args, "no_faults", False):
+            world = dataclasses.replace(world, faults=())
         if count is not None and count != world.count:
             if count > world.count:
                 raise ValueError(f"--count {count} but {args.world} places {world.count} vehicles")
+            faults = tuple(f for f in world.faults if f.vehicle is None or f.vehicle < count)
             world = World(world.origin_lat_deg, world.origin_lon_deg, world.origin_alt_m,
                           world.ground_enu_m[:count], world.obstacles_enu_m, world.obstacle_radii_m,
-                          world.floor_z_m)
+                          world.floor_z_m, faults)
     else:
         world = default_world(count if count is not None else 1)
     params = load_vehicle_params(args.vehicle_file) if args.vehicle_file else None
@@ -78,10 +99,26 @@ def build_server(args: argparse.Namespace) -> Any:
     stream = {"auto": None, "on": True, "off": False}[args.stream]
     if not (math.isfinite(args.ready_delay) and args.ready_delay >= 0):
         raise ValueError(f"--ready-delay must be >= 0, got {args.ready_delay}")
+    spec = spec_from_args(args)
+    impair_vehicles = args.impair_vehicle
+    if impair_vehicles is not None:
+        for i in impair_vehicles:
+            if not 0 <= i < world.count:
+                raise ValueError(f"--impair-vehicle {i}: not a vehicle index 0..{world.count - 1}")
+        if not spec.active:
+            raise ValueError("--impair-vehicle needs an impairment (--loss, --delay-ms, ...)")
+    key = None
+    if args.key is not None:
+        from sim.signing import key_file_warning, load_key
+
+        key = load_key(args.key)
+        warn = key_file_warning(args.key)
+        if warn:
+            print(f"formation sim: warning: {warn}", file=sys.stderr)
     return SimServer(world, autopilot=args.autopilot, base_port=args.base_port, speedup=args.speedup,
                      seed=args.seed, log_dir=args.log, outs=args.out, params=params,
                      physics_hz=args.physics_hz, ready_delay_s=args.ready_delay, stream_on_boot=stream,
-                     noise=noise)
+                     noise=noise, impairment=spec, impair_vehicles=impair_vehicles, signing_key=key)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,6 +138,15 @@ def run(args: argparse.Namespace) -> int:
     print(server.table(), flush=True)
     print(f"formation sim: {server.n} vehicle(s), {args.autopilot}, speedup {args.speedup:g}; "
           "Ctrl-C to stop", flush=True)
+    if server.impairment is not None:
+        which = "all vehicles" if args.impair_vehicle is None else f"vehicles {sorted(set(args.impair_vehicle))}"
+        print(f"formation sim: link impairments on {which}: {server.impairment.describe()} "
+              f"(simulated time, seed {args.seed})", flush=True)
+    if server.signing_at_boot:
+        print(f"formation sim: MAVLink 2 signing on from boot, key fingerprint {server.key_fingerprint} "
+              "(unsigned input is refused)", flush=True)
+    if server.faults.pending:
+        print(f"formation sim: {len(server.faults.pending)} scripted fault(s) from --world", flush=True)
     try:
         server.run(stop)
     finally:
@@ -110,4 +156,15 @@ def run(args: argparse.Namespace) -> int:
     st = server.stats
     print(f"formation sim: stopped at t = {server.t_s:.2f} s simulated ({st['wall_s']:.1f} s wall, "
           f"{st['rx_messages']} messages in, {st['tx_datagrams']} datagrams out)", flush=True)
+    rej = {k: v for k, v in server.rejections().items() if v}
+    if rej:
+        print("formation sim: rejected input: " + ", ".join(f"{k} {v}" for k, v in rej.items()), flush=True)
+    for i in range(server.n):
+        c = server.impairment_counters(i)
+        if c is not None:
+            up, down = c["up"], c["down"]
+            print(f"formation sim: vehicle {i} link: up {up['packets']} in / {up['dropped']} dropped / "
+                  f"{up['duplicated']} duplicated / {up['reordered']} reordered / {up['delayed']} delayed; "
+                  f"down {down['packets']} / {down['dropped']} / {down['duplicated']} / {down['reordered']} / "
+                  f"{down['delayed']}", flush=True)
     return 0

@@ -8,7 +8,8 @@ those arrays; ``step`` runs the numba kernel ``_run`` that, for every physics st
 updates the wind, runs the controller (:mod:`sim.lowlevel`) and then the rigid body
 (:mod:`sim.physics`, semi-implicit Euler). Targets persist until changed; ``set_mode`` never
 changes a target except that entering POSITION may zero a stale ``vel_ned`` feed-forward (see
-``Fleet.set_mode``).
+``Fleet.set_mode``). Wind at vehicle i = mean + gust (shared or per vehicle) + a per-vehicle offset
+(``set_wind_offset``, used for scripted local gusts).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def _run(n_steps: int, dt: float, pp: np.ndarray, cp: np.ndarray, mix: np.ndarra
          acc: np.ndarray, landed: np.ndarray, touchdown: np.ndarray, motor_cmd: np.ndarray,
          health: np.ndarray, mode: np.ndarray, tgt: np.ndarray, cst: np.ndarray,
          wind_mean: np.ndarray, gust: np.ndarray, rng: np.ndarray, gust_a: float, gust_b_xy: float,
-         gust_b_z: float, gusts_shared: bool, wind_now: np.ndarray) -> None:
+         gust_b_z: float, gusts_shared: bool, wind_off: np.ndarray, wind_now: np.ndarray) -> None:
     n = pos.shape[0]
     gusty = gust_b_xy > 0.0 or gust_b_z > 0.0
     for _ in range(n_steps):
@@ -61,17 +62,17 @@ def _run(n_steps: int, dt: float, pp: np.ndarray, cp: np.ndarray, mix: np.ndarra
                     gust_step(gust, rng, i, gust_a, gust_b_xy, gust_b_z)
         for i in range(n):
             j = 0 if gusts_shared else i
-            wx = wind_mean[0] + gust[j, 0]
-            wy = wind_mean[1] + gust[j, 1]
-            wz = wind_mean[2] + gust[j, 2]
+            wx = wind_mean[0] + gust[j, 0] + wind_off[i, 0]
+            wy = wind_mean[1] + gust[j, 1] + wind_off[i, 1]
+            wz = wind_mean[2] + gust[j, 2] + wind_off[i, 2]
             control_vehicle(i, dt, cp, mix, mode, tgt, cst, pos, vel, quat, rates, landed, motor_cmd)
             step_vehicle(i, dt, pp, rotor_x, rotor_y, spin, ground_z, pos, vel, quat, rates, motor, acc,
                          landed, touchdown, motor_cmd, health, wx, wy, wz)
     for i in range(n):
         j = 0 if gusts_shared else i
-        wind_now[i, 0] = wind_mean[0] + gust[j, 0]
-        wind_now[i, 1] = wind_mean[1] + gust[j, 1]
-        wind_now[i, 2] = wind_mean[2] + gust[j, 2]
+        wind_now[i, 0] = wind_mean[0] + gust[j, 0] + wind_off[i, 0]
+        wind_now[i, 1] = wind_mean[1] + gust[j, 1] + wind_off[i, 1]
+        wind_now[i, 2] = wind_mean[2] + gust[j, 2] + wind_off[i, 2]
 
 
 _KERNEL_SOURCES = ("fleet.py", "lowlevel.py", "physics.py", "wind.py")
@@ -183,6 +184,7 @@ class Fleet:
         self._gust_a = a
         self._gust_b_xy = w.gust_std_m_s * math.sqrt(1.0 - a * a)
         self._gust_b_z = self._gust_b_xy * w.vertical_gust_scale
+        self._wind_off = np.zeros((n, 3))  # per-vehicle extra wind (scripted gusts), world NED
         self._wind_now = np.tile(self._wind_mean, (n, 1))
 
     # ---------------------------------------------------------------- state (read-only copies)
@@ -261,6 +263,11 @@ class Fleet:
     def touchdown_speed_m_s(self) -> np.ndarray:
         """(n,) speed at the last contact with the floor from above [m/s] (0 before any)."""
         return self._touchdown.copy()
+
+    @property
+    def motor_health(self) -> np.ndarray:
+        """(n, 4) thrust factor per rotor set by :meth:`set_motor_health` (1 = healthy)."""
+        return self._health.copy()
 
     @property
     def wind_ned(self) -> np.ndarray:
@@ -384,6 +391,17 @@ class Fleet:
         """Change the mean wind (world NED, m/s) from the next step on; gusts continue."""
         self._wind_mean[:] = _vec("mean_ned_m_s", mean_ned_m_s, (3,))
 
+    def set_wind_offset(self, i: int, offset_ned_m_s: Sequence[float] | np.ndarray) -> None:
+        """Extra wind on vehicle i only (world NED, m/s), added to the mean and the gusts from the next
+        step on until changed (a scripted local gust; ``(0, 0, 0)`` ends it)."""
+        i = self._check_index(i)
+        self._wind_off[i] = _vec("offset_ned_m_s", offset_ned_m_s, (3,))
+
+    @property
+    def wind_offset_ned(self) -> np.ndarray:
+        """(n, 3) the per-vehicle extra wind set by :meth:`set_wind_offset` [m/s]."""
+        return self._wind_off.copy()
+
     def place(self, i: int, pos_ned: Sequence[float] | np.ndarray, *,
               vel_ned: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0), yaw_rad: float = 0.0,
               motor_rad_s: float | None = None) -> None:
@@ -429,7 +447,7 @@ class Fleet:
              self._spin, self.ground_down_m, self._pos, self._vel, self._quat, self._rates, self._motor,
              self._acc, self._landed, self._touchdown, self._motor_cmd, self._health, self._mode,
              self._tgt, self._cst, self._wind_mean, self._gust, self._rng, self._gust_a,
-             self._gust_b_xy, self._gust_b_z, self.wind.shared_gusts, self._wind_now)
+             self._gust_b_xy, self._gust_b_z, self.wind.shared_gusts, self._wind_off, self._wind_now)
         self._steps += int(n_steps)
         self._vel_fresh[:] = False
 

@@ -16,6 +16,23 @@ everything to each ``outs`` address.
 Logs (``log_dir``): ``trajectory.csv`` (``t_s,id,x_m,y_m,z_m``, mission ENU, true state, every
 ``1/log_rate_hz`` simulated seconds) and ``events.jsonl`` (``{"t_s", "id", "kind", "detail"}``).
 Both are written with whole-line ``os.write`` calls, so a killed run leaves only complete rows.
+
+Receiving (:meth:`SimServer.handle_datagram`, the byte-level entry point): every UDP datagram is
+parsed on its own (a frame cut off at the end of a datagram is discarded, never glued to the next
+datagram). What cannot be used is counted by kind in ``rx_rejected`` (:meth:`SimServer.rejections`):
+``bad_prefix`` (bytes that start no frame), ``bad_crc``, ``bad_length``, ``bad_header`` (unknown
+incompat flags), ``parse_error``, ``truncated``, ``unknown_msgid``, the signing refusals
+``unsigned`` / ``bad_signature`` / ``replay``, and the autopilots' semantic refusals
+(``setpoints_refused``, ``commands_refused``, ``param_set_refused``, ``manual_dropped``,
+``not_for_me``: addressed to another system or component). A handler that raises is logged
+(``handler_error``) and counted in ``handler_errors``; the link keeps running.
+
+Link impairments (``impairment``, :mod:`sim.impair`): per impaired vehicle an uplink and a downlink
+:class:`sim.impair.Impairment` sharing one outage chain, fed with SIMULATED time, so delays and
+outages are the same in vehicle time at any ``speedup``; released once per chunk. Signing
+(``signing_key``): every vehicle boots with MAVLink 2 signing on (see :mod:`sim.signing`).
+Scripted faults (``faults``, default ``world.faults``): :mod:`sim.faults`. At shutdown every vehicle
+gets one ``link_stats`` event (impairment counters, rejections, silent drops).
 """
 
 from __future__ import annotations
@@ -35,8 +52,11 @@ from typing import Any
 import numpy as np
 
 from sim.autopilot import AUTOPILOTS, Autopilot, TelemetryNoise, VehicleState
+from sim.faults import FaultRunner, scripted_faults
 from sim.fleet import Fleet
+from sim.impair import Impairment, ImpairmentSpec, link_pair
 from sim.params import VehicleParams, load_vehicle_params
+from sim.signing import KEY_LEN, fingerprint, now_10us
 from sim.world import World, ned_to_enu
 
 MAX_DATAGRAM = 1200  # bytes; keeps --out datagrams under a typical path MTU
@@ -45,6 +65,24 @@ LOG_FLUSH_WALL_S = 0.25
 MAX_EVENTS_KEPT = 100_000
 PEER_TIMEOUT_WALL_S = 10.0
 MAX_PEERS = 4
+PARSE_REJECTS = ("bad_prefix", "bad_crc", "bad_length", "bad_header", "parse_error", "truncated", "unknown_msgid",
+                 "unsigned", "bad_signature", "replay")
+SEMANTIC_REJECTS = ("setpoints_refused", "commands_refused", "param_set_refused", "manual_dropped", "not_for_me")
+
+
+def _bad_data_kind(reason: str) -> str:
+    r = reason.lower()
+    if "prefix" in r:
+        return "bad_prefix"
+    if "crc" in r:
+        return "bad_crc"
+    if "signature" in r:
+        return "signature"
+    if "length" in r:
+        return "bad_length"
+    if "incompat" in r:
+        return "bad_header"
+    return "parse_error"
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -83,7 +121,9 @@ class SimServer:
                  physics_hz: float = 1000.0, chunk_s: float = 0.01, ready_delay_s: float = 2.0,
                  stream_on_boot: bool | None = None, noise: TelemetryNoise | None = None,
                  wind: Any = None, host: str = "127.0.0.1", log_rate_hz: float = 50.0,
-                 quiet: bool = False) -> None:
+                 quiet: bool = False, impairment: ImpairmentSpec | None = None,
+                 impair_vehicles: Sequence[int] | None = None, signing_key: bytes | None = None,
+                 faults: Sequence[Any] | None = None) -> None:
         if autopilot not in AUTOPILOTS:
             raise SimError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
         if not (isinstance(speedup, int | float) and math.isfinite(speedup) and speedup > 0):
@@ -128,8 +168,39 @@ class SimServer:
                                        self._emit, boot_unix_s=boot_unix, ready_delay_s=ready_delay_s,
                                        stream_on_boot=stream_on_boot, noise=noise, rng=rng))
         self.events: list[dict[str, Any]] = []
-        self.stats = {"chunks": 0, "rx_datagrams": 0, "rx_messages": 0, "rx_errors": 0, "tx_datagrams": 0,
-                      "tx_bytes": 0, "tx_errors": 0, "lag_drops": 0, "wall_s": 0.0, "sim_s": 0.0}
+        self.stats: dict[str, Any] = {"chunks": 0, "rx_datagrams": 0, "rx_messages": 0, "rx_errors": 0,
+                                      "tx_datagrams": 0, "tx_bytes": 0, "tx_errors": 0, "lag_drops": 0,
+                                      "wall_s": 0.0, "sim_s": 0.0, "handler_errors": 0, "silent_dropped": 0}
+        self._rx_rejects = [dict.fromkeys(PARSE_REJECTS, 0) for _ in range(n)]
+        self._silent_dropped = [0] * n
+        # link impairments: (uplink, downlink) per impaired vehicle, None for a perfect link
+        self.impairment = impairment if impairment is not None and impairment.active else None
+        self._links: list[tuple[Impairment, Impairment] | None] = [None] * n
+        if self.impairment is not None:
+            which = range(n) if impair_vehicles is None else impair_vehicles
+            for i in which:
+                if isinstance(i, bool) or not isinstance(i, int) or not 0 <= i < n:
+                    raise SimError(f"impaired vehicle {i!r} is not an index 0..{n - 1}")
+                self._links[i] = link_pair(self.impairment, [self.seed, 1000 + i])
+        self._impaired = [i for i in range(n) if self._links[i] is not None]
+        # live views for readers of ``stats`` (semantic refusals: :meth:`rejections`)
+        self.stats["rx_rejected"] = self._rx_rejects
+        self.stats["impairment"] = {i: {"up": lk[0].counters, "down": lk[1].counters}
+                                    for i, lk in enumerate(self._links) if lk is not None}
+        # signing from boot
+        if signing_key is not None:
+            if len(signing_key) != KEY_LEN:
+                raise SimError(f"signing key must have {KEY_LEN} bytes, got {len(signing_key)}")
+            for ap in self.autopilots:
+                ap.mav.enable_signing(bytes(signing_key))
+        self.signing_at_boot = signing_key is not None
+        self.key_fingerprint = fingerprint(signing_key) if signing_key is not None else None
+        # scripted faults
+        try:
+            timeline = scripted_faults(world.faults if faults is None else faults, n)
+            self.faults = FaultRunner(timeline, self.fleet, self.autopilots, self._emit)
+        except ValueError as exc:
+            raise SimError(str(exc)) from None
         self._socks: list[socket.socket] = []
         self._peers: list[dict[tuple[str, int], float]] = [{} for _ in range(n)]  # addr -> last wall time
         self._sel: selectors.BaseSelector | None = None
@@ -145,6 +216,8 @@ class SimServer:
         self._warned_lag = False
         self._opened = False
         self._closed = False
+        self._offline = False
+        self._offline_out: list[list[bytes]] = [[] for _ in range(n)]
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -194,6 +267,12 @@ class SimServer:
                 raise SimError(f"cannot write logs in {self.log_dir}: {exc.strerror or exc}") from None
             _write_all(self._traj_fd, b"t_s,id,x_m,y_m,z_m\n")
         self._opened = True
+        if self.signing_at_boot:
+            for i in range(self.n):
+                self._emit(i, "signing", {"enabled": True, "by": "key file", "fingerprint": self.key_fingerprint})
+        if self.impairment is not None:
+            self._emit(None, "impairment", {"spec": self.impairment.describe(), "vehicles": self._impaired,
+                                            "time": "simulated"})
         # load (or compile) the physics kernel now, on a throwaway fleet, so the first chunk of the
         # real-time loop does not start seconds late
         Fleet(self.vehicle_params, np.zeros((1, 3)), physics_hz=self.fleet.physics_hz).step(1)
@@ -220,6 +299,9 @@ class SimServer:
         if self._closed:
             return
         self._closed = True
+        if self._opened:
+            for i in range(self.n):
+                self._emit(i, "link_stats", self.link_stats(i))
         self._flush_logs()
         for fd in (self._traj_fd, self._events_fd):
             if fd is not None:
@@ -281,13 +363,33 @@ class SimServer:
             self._after_chunk()
             self.stats["chunks"] += 1
 
+    def step_offline(self, count: int) -> None:
+        """Advance ``count`` chunks with no sockets, no logs and no wall clock (in-process drivers:
+        fuzzing, tests). Feed input with :meth:`handle_datagram`; what the vehicles send collects
+        per vehicle for :meth:`take_offline` (after the downlink impairment, if any)."""
+        if self._opened:
+            raise SimError("step_offline on an opened server: use step_chunks")
+        if not self._offline:
+            self._offline = True
+            self._after_chunk()  # t = 0: state snapshot, boot heartbeats
+        for _ in range(count):
+            self.fleet.step(self.chunk_steps)
+            self._after_chunk()
+            self.stats["chunks"] += 1
+
+    def take_offline(self, i: int) -> list[bytes]:
+        """The datagrams vehicle i sent since the last call (in-process use, see :meth:`step_offline`)."""
+        self._send(i)
+        out = self._offline_out[i]
+        self._offline_out[i] = []
+        return out
+
     def _poll(self, timeout_s: float) -> None:
         sel = self._sel
         assert sel is not None
         for key, _ in sel.select(timeout_s):
             i = key.data
             sock = self._socks[i]
-            ap = self.autopilots[i]
             for _ in range(256):
                 try:
                     data, addr = sock.recvfrom(65535)
@@ -297,28 +399,118 @@ class SimServer:
                     self.stats["rx_errors"] += 1  # e.g. ICMP port unreachable from a vanished peer
                     break
                 self.stats["rx_datagrams"] += 1
-                peers = self._peers[i]
-                peers.pop(addr, None)
-                peers[addr] = time.monotonic()  # most recent last
-                if len(peers) > MAX_PEERS:
-                    peers.pop(next(iter(peers)))
-                try:
-                    msgs = ap.mav.parse_buffer(data) or []
-                except Exception:  # noqa: BLE001 - a malformed packet must not stop the simulator
-                    self.stats["rx_errors"] += 1
-                    continue
-                for msg in msgs:
-                    if msg.get_type() == "BAD_DATA":
-                        self.stats["rx_errors"] += 1
-                        continue
-                    if msg.get_srcSystem() == ap.sysid and msg.get_srcComponent() == 1:
-                        continue  # our own packets looped back (e.g. an --out pointing at us)
-                    self.stats["rx_messages"] += 1
-                    try:
-                        ap.handle(msg)
-                    except Exception as exc:  # noqa: BLE001 - log and keep the link running
-                        self._emit(i, "handler_error", {"message": msg.get_type(), "error": repr(exc)})
+                self.receive(i, data, addr)
             self._send(i)
+
+    def receive(self, i: int, data: bytes, addr: tuple[str, int] | None = None) -> None:
+        """A datagram reaches vehicle i's radio: dropped while a silent fault holds, else through the
+        uplink impairment (if any) to :meth:`handle_datagram`. What a socket read calls."""
+        if self.faults.silent(i):
+            self._silent_dropped[i] += 1
+            self.stats["silent_dropped"] += 1
+            return
+        link = self._links[i]
+        if link is None:
+            self.handle_datagram(i, data, addr)
+            return
+        t = self.fleet.t_s
+        link[0].push(t, (data, addr))
+        for d, a in link[0].pop_due(t):
+            self.handle_datagram(i, d, a)
+
+    def _release_uplinks(self, t: float) -> None:
+        for i in self._impaired:
+            link = self._links[i]
+            assert link is not None
+            for d, a in link[0].pop_due(t):
+                if self.faults.silent(i):
+                    self._silent_dropped[i] += 1
+                    self.stats["silent_dropped"] += 1
+                    continue
+                self.handle_datagram(i, d, a)
+
+    def handle_datagram(self, i: int, data: bytes, addr: tuple[str, int] | None = None) -> int:
+        """Parse one UDP datagram for vehicle i and act on every message in it (the byte-level entry
+        point; see the module docstring). ``addr`` (None: no reply address) becomes a peer.
+        Returns the number of messages handed to the autopilot."""
+        if addr is not None:
+            peers = self._peers[i]
+            peers.pop(addr, None)
+            peers[addr] = time.monotonic()  # most recent last
+            if len(peers) > MAX_PEERS:
+                peers.pop(next(iter(peers)))
+        ap = self.autopilots[i]
+        mav = ap.mav
+        rej = self._rx_rejects[i]
+        handled = 0
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a malformed packet must not stop the simulator
+            self.stats["rx_errors"] += 1
+            rej["parse_error"] += 1
+            msgs = []
+        if mav.buf_len() > 0:  # a frame cut off by the end of the datagram: never glue it to the next one
+            rej["truncated"] += 1
+            self.stats["rx_errors"] += 1
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = 8  # HEADER_LEN_V1 + 2: the parser's idle state
+        mav.have_prefix_error = False
+        for msg in msgs:
+            name = msg.get_type()
+            if name == "BAD_DATA":
+                self.stats["rx_errors"] += 1
+                kind = _bad_data_kind(str(getattr(msg, "reason", "")))
+                if kind == "signature":
+                    kind = mav.take_reject()
+                rej[kind] += 1
+                continue
+            if name.startswith("UNKNOWN_"):
+                rej["unknown_msgid"] += 1
+                continue
+            if msg.get_srcSystem() == ap.sysid and msg.get_srcComponent() == 1:
+                continue  # our own packets looped back (e.g. an --out pointing at us)
+            self.stats["rx_messages"] += 1
+            handled += 1
+            try:
+                ap.handle(msg)
+            except Exception as exc:  # noqa: BLE001 - log and keep the link running
+                self.stats["handler_errors"] += 1
+                self._emit(i, "handler_error", {"message": name, "error": repr(exc)})
+        return handled
+
+    def rejections(self, i: int | None = None) -> dict[str, int]:
+        """Rejected input by kind, for vehicle i or summed over all (see the module docstring)."""
+        idx = range(self.n) if i is None else [i]
+        out = dict.fromkeys(PARSE_REJECTS + SEMANTIC_REJECTS, 0)
+        for k in idx:
+            for name, v in self._rx_rejects[k].items():
+                out[name] += v
+            c = self.autopilots[k].counters
+            for name in SEMANTIC_REJECTS:
+                out[name] += c.get(name, 0)
+        return out
+
+    def impairment_counters(self, i: int) -> dict[str, dict[str, int]] | None:
+        """{"up": ..., "down": ...} counters of vehicle i's impaired link (None: perfect link)."""
+        link = self._links[i]
+        if link is None:
+            return None
+        return {"up": dict(link[0].counters), "down": dict(link[1].counters)}
+
+    def link_stats(self, i: int) -> dict[str, Any]:
+        """What vehicle i's link went through: impairment counters, rejected input, silent drops."""
+        link = self._links[i]
+        out: dict[str, Any] = {"impairment": self.impairment_counters(i),
+                               "rejected": {k: v for k, v in self.rejections(i).items() if v},
+                               "silent_dropped": self._silent_dropped[i]}
+        if link is not None and link[0].outages is not None:
+            ch = link[0].outages
+            out["outages"] = {"count": ch.outages, "total_s": round(ch.outage_s, 3)}
+        sg = self.autopilots[i].mav.signing
+        if sg.secret_key is not None:
+            out["signing"] = {"good": sg.goodsig_count, "rejected": sg.reject_count}
+        return out
 
     def _after_chunk(self) -> None:
         f = self.fleet
@@ -328,6 +520,14 @@ class SimServer:
         E, R, Q = f.euler_rad.tolist(), f.rates_frd.tolist(), f.quat_wxyz.tolist()
         L = f.landed.tolist()
         M = f.motor_rad_s.mean(axis=1).tolist()
+        if self.faults.active:
+            self.faults.tick(t)
+        if self._impaired:
+            self._release_uplinks(t)
+        if self.stats["chunks"] % 100 == 0:  # about once a simulated second: signing clock >= wall clock
+            ts = now_10us()
+            for ap in self.autopilots:
+                ap.mav.tick_signing_clock(ts)
         for i, ap in enumerate(self.autopilots):
             ap.update(VehicleState(t, P[i], V[i], E[i], R[i], Q[i], L[i], M[i]))
             self._send(i)
@@ -347,7 +547,38 @@ class SimServer:
 
     def _send(self, i: int) -> None:
         packets = self.autopilots[i].drain()
-        if not packets:
+        link = self._links[i]
+        if self.faults.silent(i):
+            if packets:
+                self._silent_dropped[i] += 1
+                self.stats["silent_dropped"] += 1
+            if link is None:
+                return
+            packets = []
+        if not packets and link is None:
+            return
+        datagrams: list[bytes] = []
+        if packets:
+            cur = b""
+            for p in packets:
+                if cur and len(cur) + len(p) > MAX_DATAGRAM:
+                    datagrams.append(cur)
+                    cur = b""
+                cur += p
+            datagrams.append(cur)
+        if link is not None:
+            t = self.fleet.t_s
+            for dg in datagrams:
+                link[1].push(t, dg)
+            datagrams = link[1].pop_due(t)
+            if not datagrams:
+                return
+            if self.faults.silent(i):
+                self._silent_dropped[i] += 1
+                self.stats["silent_dropped"] += 1
+                return
+        if self._offline:
+            self._offline_out[i].extend(datagrams)
             return
         dests = list(self.outs)
         peers = self._peers[i]
@@ -359,14 +590,8 @@ class SimServer:
             dests.extend(a for a in reversed(peers) if a not in dests)
         if not dests:
             return
-        datagrams: list[bytes] = []
-        cur = b""
-        for p in packets:
-            if cur and len(cur) + len(p) > MAX_DATAGRAM:
-                datagrams.append(cur)
-                cur = b""
-            cur += p
-        datagrams.append(cur)
+        if not self._socks:
+            return  # not opened (in-process use of handle_datagram / step_chunks)
         sock = self._socks[i]
         for d in dests:
             for dg in datagrams:
@@ -379,7 +604,7 @@ class SimServer:
                 self.stats["tx_bytes"] += len(dg)
 
     # ------------------------------------------------------------------ events and logs
-    def _emit(self, i: int, kind: str, detail: Any) -> None:
+    def _emit(self, i: int | None, kind: str, detail: Any) -> None:
         ev = {"t_s": round(self.fleet.t_s, 3), "id": i, "kind": kind, "detail": detail}
         if len(self.events) < MAX_EVENTS_KEPT:
             self.events.append(ev)

@@ -109,6 +109,7 @@ class World:
     obstacles_enu_m: np.ndarray  # (M, 3) true obstacle centres
     obstacle_radii_m: np.ndarray  # (M,)
     floor_z_m: float  # ground height in the mission frame
+    faults: tuple = ()  # scripted faults (duck-typed formation.config.Fault), applied by sim.server
 
     def __post_init__(self) -> None:
         g = np.asarray(self.ground_enu_m, dtype=float)
@@ -129,6 +130,7 @@ class World:
             raise ValueError("floor_z_m and origin_alt_m must be finite")
         if np.any(g[:, 2] < self.floor_z_m - 1e-9):
             raise ValueError("a vehicle starts below the floor")
+        object.__setattr__(self, "faults", tuple(self.faults))
         for name, a in (("ground_enu_m", g), ("obstacles_enu_m", ob), ("obstacle_radii_m", r)):
             a = a.copy()
             a.setflags(write=False)
@@ -166,11 +168,12 @@ def default_world(count: int) -> World:
 
 
 def world_from_scenario(scenario: Scenario) -> World:
-    """The world of a scenario config (duck-typed on :class:`formation.config.Scenario`)."""
+    """The world of a scenario config (duck-typed on :class:`formation.config.Scenario`), with its
+    scripted fault timeline (``scenario.faults``) for :class:`sim.server.SimServer` to apply."""
     o = scenario.origin
     ws = scenario.workspace
     ground = np.asarray(scenario.ground_positions(), dtype=float)
     obstacles = np.array([ob.center_m for ob in ws.obstacles], dtype=float).reshape(-1, 3)
     radii = np.array([ob.radius_m for ob in ws.obstacles], dtype=float)
     return World(float(o.latitude_deg), float(o.longitude_deg), float(o.altitude_m), ground, obstacles,
-                 radii, float(ws.floor_z_m))
+                 radii, float(ws.floor_z_m), tuple(getattr(scenario, "faults", ()) or ()))

@@ -20,6 +20,7 @@ from sim.autopilot.base import Autopilot, Setpoint, m2, wrap_pi, yaw_to_ned
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE = 0, 2, 3, 4, 5, 6, 9, 16, 17
 MODE_NAMES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",
               RTL: "RTL", LAND: "LAND", POSHOLD: "POSHOLD", BRAKE: "BRAKE"}
+MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
 POSITION_MODES = {GUIDED, LOITER, RTL, POSHOLD, BRAKE}
 GUIDED_FLAG_MODES = {AUTO, GUIDED, LOITER, RTL, POSHOLD, BRAKE}  # ArduCopter sets MAV_MODE_FLAG_GUIDED_ENABLED
 LOCAL_FRAMES = {m2.MAV_FRAME_LOCAL_NED, m2.MAV_FRAME_LOCAL_OFFSET_NED, m2.MAV_FRAME_BODY_NED,
@@ -49,6 +50,9 @@ class ArduCopter(Autopilot):
 
     def mode_name(self, mode: int) -> str:
         return MODE_NAMES.get(mode, str(mode))
+
+    def mode_number(self, name: str) -> int | None:
+        return MODE_NUMBERS.get(name.upper())
 
     def gcs_sysid(self) -> int:
         return int(self.params.get("MAV_GCS_SYSID"))
@@ -147,7 +151,8 @@ class ArduCopter(Autopilot):
         return None
 
     def _mode_cmd(self, base_mode: float, custom: float, src: tuple[int, int], command: int) -> None:
-        if not (int(base_mode) & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or not math.isfinite(custom):
+        if not (math.isfinite(base_mode) and math.isfinite(custom)
+                and int(base_mode) & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             self.refuse("mode", "Set mode: only custom modes (base_mode bit 1) are supported")
             self.ack(command, m2.MAV_RESULT_UNSUPPORTED, src)
             return

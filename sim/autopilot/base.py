@@ -28,7 +28,6 @@ carrot is a position hold.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +37,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim.fleet import Fleet, Mode
 from sim.params_mav import ParamError, ParamTable
+from sim.signing import SimMAVLink
 from sim.world import GeoOrigin, enu_to_geodetic, geodetic_to_enu, ned_to_enu
 
 m2 = mavlink2
@@ -103,8 +103,9 @@ SENSORS_PRESENT = (m2.MAV_SYS_STATUS_SENSOR_3D_GYRO | m2.MAV_SYS_STATUS_SENSOR_3
 SIGNING_EPOCH_UNIX_S = 1420070400.0  # 2015-01-01 00:00:00 UTC, the MAVLink signing epoch
 
 
-def _allow_unsigned(mav: Any, msg_id: int) -> bool:
-    return msg_id == m2.MAVLINK_MSG_ID_RADIO_STATUS
+def int_param(v: float) -> int | None:
+    """A command parameter as an int (None when it is NaN or infinite, which ``int()`` cannot take)."""
+    return int(v) if math.isfinite(v) else None
 
 
 def wrap_pi(a: float) -> float:
@@ -241,7 +242,7 @@ class Autopilot:
         self.noise = noise if noise is not None and noise.active else None
         self.rng = rng if rng is not None else np.random.default_rng(index)
         self.outbox = _Outbox()
-        self.mav = mavlink2.MAVLink(self.outbox, srcSystem=sysid, srcComponent=1)
+        self.mav = SimMAVLink(self.outbox, srcSystem=sysid, srcComponent=1)
         self.mav.robust_parsing = True
         home_enu = ned_to_enu(np.asarray(self.home_ned))
         self.home_geo = [float(v) for v in enu_to_geodetic(home_enu, origin)]
@@ -267,7 +268,9 @@ class Autopilot:
         self.manual_t = -1e9
         self._man_vel = [0.0, 0.0, 0.0]
         self.counters = {"setpoints": 0, "setpoints_refused": 0, "setpoints_dropped": 0, "commands": 0,
-                         "unsupported_commands": 0}
+                         "unsupported_commands": 0, "commands_refused": 0, "not_for_me": 0,
+                         "manual_dropped": 0, "param_set_refused": 0}
+        self.rc_sticks: tuple[float, float, float, float] | None = None  # a pilot's RC (mode faults)
         self._last_refusal_text_t = -1e9
         self._fleet_mode: Mode | None = None
         self._fleet_targets: dict[str, Any] | None = None
@@ -335,6 +338,8 @@ class Autopilot:
         self.event("refused", {"what": kind, "reason": text})
 
     def ack(self, command: int, result: int, src: tuple[int, int]) -> None:
+        if result != m2.MAV_RESULT_ACCEPTED:
+            self.counters["commands_refused"] += 1
         self.send(self.mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
 
     def heartbeat_now(self) -> None:
@@ -412,9 +417,10 @@ class Autopilot:
             fn(msg, (msg.get_srcSystem(), msg.get_srcComponent()))
 
     def for_me(self, target_system: int, target_component: int | None = None) -> bool:
-        if target_system not in (0, self.sysid):
+        if target_system not in (0, self.sysid) or not (target_component is None or target_component in (0, 1)):
+            self.counters["not_for_me"] += 1
             return False
-        return target_component is None or target_component in (0, 1)
+        return True
 
     def on_COMMAND_LONG(self, msg: Any, src: tuple[int, int]) -> None:
         if not self.for_me(msg.target_system, msg.target_component):
@@ -506,7 +512,7 @@ class Autopilot:
         return str(mode)
 
     def cmd_set_message_interval(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
-        mid = int(p[0])
+        mid = int_param(p[0])
         name = STREAM_BY_ID.get(mid)
         if name is None or not _finite(p[1]):
             return m2.MAV_RESULT_UNSUPPORTED if name is None else m2.MAV_RESULT_DENIED
@@ -521,7 +527,7 @@ class Autopilot:
         return m2.MAV_RESULT_ACCEPTED
 
     def cmd_get_message_interval(self, p: list[float], src: tuple[int, int], frame: int | None) -> None:
-        mid = int(p[0])
+        mid = int_param(p[0])
         name = STREAM_BY_ID.get(mid)
         if mid == m2.MAVLINK_MSG_ID_HEARTBEAT:
             interval = 1_000_000
@@ -620,12 +626,14 @@ class Autopilot:
             return
         name = msg.param_id
         if name not in self.params:
+            self.counters["param_set_refused"] += 1
             self.refuse("param_set", f"Param set: unknown parameter {name}")
             return
         try:
             value = self.params.decode(name, msg.param_value, msg.param_type)
             changed = self.params.set(name, value)
         except ParamError as exc:
+            self.counters["param_set_refused"] += 1
             self.refuse("param_set", f"Param set refused: {exc}")
             self.send_param(name)  # the unchanged value: the setter sees it did not take
             return
@@ -704,25 +712,22 @@ class Autopilot:
         key = bytes(msg.secret_key)
         sg = self.mav.signing
         if not any(key):
-            sg.secret_key = None
-            sg.sign_outgoing = False
-            sg.allow_unsigned_callback = None
-            self.event("signing", {"enabled": False})
+            self.mav.disable_signing()
+            self.event("signing", {"enabled": False, "by": "SETUP_SIGNING"})
             return
-        now_10us = int((time.time() - SIGNING_EPOCH_UNIX_S) * 1e5)
-        sg.secret_key = key
-        sg.sign_outgoing = True
-        sg.timestamp = max(sg.timestamp, int(msg.initial_timestamp), now_10us)
-        sg.allow_unsigned_callback = _allow_unsigned
-        self.event("signing", {"enabled": True})
+        self.mav.enable_signing(key)
+        sg.timestamp = max(sg.timestamp, int(msg.initial_timestamp))
+        self.event("signing", {"enabled": True, "by": "SETUP_SIGNING"})
 
     SIGNING_LOCKED_WHEN_ARMED = False
 
     # manual control ---------------------------------------------------------------------------
     def on_MANUAL_CONTROL(self, msg: Any, src: tuple[int, int]) -> None:
         if msg.target != self.sysid or src[0] != self.gcs_sysid():
+            self.counters["manual_dropped"] += 1
             return
         if not _finite(msg.x, msg.y, msg.z, msg.r):
+            self.counters["manual_dropped"] += 1
             return
         self.accept_manual(msg.x, msg.y, msg.z, msg.r)
 
@@ -1050,8 +1055,31 @@ class Autopilot:
 
     # stick input -------------------------------------------------------------------------------
     def sticks(self) -> tuple[float, float, float, float]:
-        """(x, y, throttle 0..1, r); with no pilot input: centred sticks, throttle low (as SITL's RC)."""
-        return self.manual if self.manual is not None else (0.0, 0.0, 0.0, 0.0)
+        """(x, y, throttle 0..1, r); with no pilot input: centred sticks, throttle low (as SITL's RC),
+        or the RC of a pilot who took over (``rc_sticks``, set by a scripted mode fault)."""
+        if self.manual is not None:
+            return self.manual
+        return self.rc_sticks if self.rc_sticks is not None else (0.0, 0.0, 0.0, 0.0)
+
+    # pilot take-over (scripted mode faults) ----------------------------------------------------
+    def mode_number(self, name: str) -> int | None:
+        """custom_mode of a mode name (None: no such mode here)."""
+        return None
+
+    def pilot_set_mode(self, name: str) -> str | None:
+        """A pilot flips the mode switch on an RC transmitter, sticks centred (throttle mid):
+        the autopilot's own mode rules apply; returns the refusal text or None."""
+        mode = self.mode_number(name)
+        if mode is None:
+            return f"unknown mode {name}"
+        self.rc_sticks = (0.0, 0.0, 0.5, 0.0)
+        why = self.set_mode(mode)
+        if why is None:
+            self.heartbeat_now()
+        return why
+
+    def set_mode(self, mode: int) -> str | None:
+        raise NotImplementedError
 
     def climb_from_throttle(self, thr: float, up_m_s: float, down_m_s: float) -> float:
         d = thr - 0.5

@@ -38,6 +38,9 @@ OFFBOARD = px4_mode(OFFBOARD_MAIN)
 MODE_NAMES = {px4_mode(MANUAL): "MANUAL", px4_mode(ALTCTL): "ALTCTL", px4_mode(POSCTL): "POSCTL",
               px4_mode(STABILIZED): "STABILIZED", TAKEOFF: "AUTO.TAKEOFF", HOLD: "AUTO.LOITER",
               MISSION: "AUTO.MISSION", RTL: "AUTO.RTL", LAND: "AUTO.LAND", OFFBOARD: "OFFBOARD"}
+MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
+MODE_NUMBERS.update({"HOLD": HOLD, "LOITER": HOLD, "POSITION": px4_mode(POSCTL), "ALTITUDE": px4_mode(ALTCTL),
+                     "RTL": RTL, "RETURN": RTL, "LAND": LAND, "TAKEOFF": TAKEOFF, "MISSION": MISSION})
 MANUAL_MODES = {px4_mode(MANUAL), px4_mode(ALTCTL), px4_mode(POSCTL), px4_mode(STABILIZED)}
 AUTO_MODES = {TAKEOFF, HOLD, MISSION, RTL, LAND, OFFBOARD}
 OFFBOARD_PRIMING_S = 1.0
@@ -69,6 +72,9 @@ class PX4(Autopilot):
 
     def mode_name(self, mode: int) -> str:
         return MODE_NAMES.get(mode, hex(mode))
+
+    def mode_number(self, name: str) -> int | None:
+        return MODE_NUMBERS.get(name.upper())
 
     def on_param_changed(self, name: str) -> None:
         if name == "MAV_SYS_ID":
@@ -104,6 +110,8 @@ class PX4(Autopilot):
                 math.radians(p("MPC_MAN_Y_MAX")), math.radians(p("MPC_MAN_TILT_MAX")))
 
     def manual_valid(self) -> bool:
+        if self.manual is None and self.rc_sticks is not None:
+            return True  # a pilot who took over with an RC transmitter (scripted mode fault)
         return self.manual is not None and self.t - self.manual_t <= self.params.get("COM_RC_LOSS_T")
 
     def offboard_ready(self) -> bool:
@@ -175,8 +183,7 @@ class PX4(Autopilot):
         self.event("mode", detail)
 
     def cmd_do_set_mode(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
-        if not (int(p[0]) & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or not (math.isfinite(p[1])
-                                                                        and math.isfinite(p[2])):
+        if not (all(math.isfinite(v) for v in p[:3]) and int(p[0]) & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             self.refuse("mode", "Set mode: only custom modes (base_mode bit 1) are supported")
             return m2.MAV_RESULT_UNSUPPORTED
         main, sub = int(p[1]), int(p[2])
