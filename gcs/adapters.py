@@ -62,6 +62,10 @@ async def wait_until(v: VehicleState, cond: Callable[[], bool], timeout_s: float
         await asyncio.sleep(poll_wall_s)
 
 
+MIN_RETRIES = 9  # idempotent commands (mode, arm, take-off, land, message intervals) over a lossy link:
+# at 30 % loss each way an attempt fails with p = 0.51, ten attempts with p = 0.001
+
+
 class Autopilot:
     """Interface and the parts both autopilots share."""
 
@@ -74,6 +78,19 @@ class Autopilot:
 
     def __init__(self, commander: Commander) -> None:
         self.commander = commander
+
+    def _retries(self) -> int:
+        return max(self.commander.retries, MIN_RETRIES)
+
+    def _persist(self, v: VehicleState) -> dict[str, Any]:
+        return {"retries": self._retries(), "timeout_s": self._timeout(v)}
+
+    def _timeout(self, v: VehicleState) -> float:
+        """The ACK timeout (gcs.command_timeout_s) in the vehicle's clock: a simulator at --speedup K
+        auto-disarms K times sooner after an unanswered arm, so each attempt waits K times less wall time
+        (at least 50 ms)."""
+        rate = v.clock.rate if v.clock.valid else 1.0
+        return max(self.commander.timeout_s / max(rate, 1.0), 0.05)
 
     # -- modes --------------------------------------------------------------------------------
     def mode_name(self, v: VehicleState) -> str:
@@ -93,24 +110,40 @@ class Autopilot:
 
     async def _set_mode(self, v: VehicleState, params: tuple[float, ...], check: Callable[[], bool],
                         name: str) -> None:
-        await self.commander.command(v.link, v.sysid, MAV_CMD_DO_SET_MODE, params)
+        await self.commander.command(v.link, v.sysid, MAV_CMD_DO_SET_MODE, params, **self._persist(v))
         await wait_until(v, check, self.confirm_s, f"mode {name} in heartbeat",
                          lambda: f"heartbeat mode is {self.mode_name(v)}")
 
     # -- arming -------------------------------------------------------------------------------
     async def arm(self, v: VehicleState) -> None:
-        await self.commander.command(v.link, v.sysid, MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+        await self.commander.command(v.link, v.sysid, MAV_CMD_COMPONENT_ARM_DISARM, (1,), **self._persist(v))
         await wait_until(v, lambda: v.armed, self.confirm_s, "armed (base_mode bit 128)")
 
     async def disarm(self, v: VehicleState, force: bool = False) -> None:
         if not v.armed:
             return
         await self.commander.command(v.link, v.sysid, MAV_CMD_COMPONENT_ARM_DISARM,
-                                     (0, ARM_FORCE_MAGIC if force else 0))
+                                     (0, ARM_FORCE_MAGIC if force else 0), **self._persist(v))
         await wait_until(v, lambda: not v.armed, self.confirm_s, "disarmed (base_mode bit 128)")
 
     async def takeoff(self, v: VehicleState, altitude_m: float) -> None:
         raise NotImplementedError
+
+    async def _takeoff_command(self, v: VehicleState, params: tuple[float, ...]) -> None:
+        """NAV_TAKEOFF, retried. A lost ACK makes the retry reach a vehicle that is already climbing,
+        which refuses it: a refusal of a retry counts as accepted when the vehicle is leaving the
+        ground (EXTENDED_SYS_STATE landed_state TAKEOFF or IN_AIR, or 0.2 m above home)."""
+        try:
+            await self.commander.command(v.link, v.sysid, MAV_CMD_NAV_TAKEOFF, params, **self._persist(v))
+        except CommandError as exc:
+            if exc.attempts < 2 or exc.result is None:
+                raise
+            try:
+                await wait_until(v, lambda: v.landed_state in (2, 3) or (v.relative_alt_m or 0.0) > 0.2,
+                                 self.confirm_s, "leaving the ground after a refused take-off retry")
+            except VehicleTimeoutError:
+                raise exc from None
+            log.info("vehicle %d: take-off retry refused (%s) but the vehicle is climbing", v.sysid, exc)
 
     # -- telemetry and readiness --------------------------------------------------------------
     def telemetry(self, rate_hz: float, local: bool) -> dict[str, float]:
@@ -131,7 +164,7 @@ class Autopilot:
             msg_id = getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")
             try:
                 await self.commander.command(v.link, v.sysid, MAV_CMD_SET_MESSAGE_INTERVAL,
-                                             (msg_id, 1e6 / hz))
+                                             (msg_id, 1e6 / hz), **self._persist(v))
             except CommandError as exc:
                 if name in self.optional_telemetry and exc.result is not None:
                     refused.append(name)
@@ -225,7 +258,7 @@ class ArduPilot(Autopilot):
 
     async def takeoff(self, v: VehicleState, altitude_m: float) -> None:
         # ArduCopter in GUIDED: param7 is the altitude above home
-        await self.commander.command(v.link, v.sysid, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, altitude_m))
+        await self._takeoff_command(v, (0, 0, 0, 0, 0, 0, altitude_m))
 
 
 class PX4(Autopilot):
@@ -273,7 +306,7 @@ class PX4(Autopilot):
             raise VehicleTimeoutError(v.sysid, "position before take-off", 0.0)
         amsl = v.plane.alt0_m + float(v.position_enu[2]) + altitude_m
         nan = math.nan
-        await self.commander.command(v.link, v.sysid, MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, nan, nan, nan, amsl))
+        await self._takeoff_command(v, (-1, 0, 0, nan, nan, nan, amsl))
 
 
 def _param_name(msg: Any) -> str:

@@ -27,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="autopilot strategy (auto: from each vehicle's heartbeat)")
     p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL",
                    help="where MANUAL_CONTROL arrives (default udpin:127.0.0.1:14600; 'none' to disable)")
+    p.add_argument("--joystick-expose", action="store_true",
+                   help="allow a --joystick URL on a non-loopback address (e.g. udpin:0.0.0.0:14600); without "
+                        "it the joystick port must be on 127.0.0.0/8; warns when signing (--key) is off")
     p.add_argument("--forward", action="append", default=[], metavar="URL",
                    help="relay the swarm to a GCS user interface, e.g. udpout:127.0.0.1:14550 (repeatable)")
     p.add_argument("--out", default=None, metavar="DIR", help="run directory (tlog, CSVs, events, summary)")
@@ -39,6 +42,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign everything sent, accept "
                         "only correctly signed input on every link")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def is_loopback_url(url: str) -> bool:
+    """Whether a link URL stays on this machine (127.0.0.0/8, ::1, localhost; serial counts as local)."""
+    import ipaddress
+
+    from gcs.links import parse_url
+
+    addr = parse_url(url)
+    if addr.kind == "serial":
+        return True
+    if addr.host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(addr.host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: cannot tell, treat as exposed
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE
+    if joystick and not is_loopback_url(joystick) and not args.joystick_expose:
+        print(f"formation gcs: --joystick {joystick} is not a loopback address: anyone who can reach it could "
+              "steer the leader; add --joystick-expose to allow it (and use --key)", file=sys.stderr)
+        return ExitCode.USAGE
     if args.out:
         from pathlib import Path
 
@@ -85,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
         return ExitCode.USAGE
     try:
         return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.out, args.gcs_sysid,
-                               tuple(args.allow_sender or (255,)), args.discover_timeout, key=key))
+                               tuple(args.allow_sender or (255,)), args.discover_timeout, key=key,
+                               joystick_expose=args.joystick_expose))
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.STARTUP
@@ -94,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
 async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str | None = None,
               forward: list[str] | None = None, out: str | None = None, gcs_sysid: int = 255,
               allowed_senders: tuple[int, ...] = (255,), discover_timeout_s: float = 30.0,
-              status: bool = True, key: bytes | None = None) -> int:
+              status: bool = True, key: bytes | None = None, joystick_expose: bool = False) -> int:
     """Open everything, fly the mission, close everything; returns the exit code."""
     from formation.build import controller_from_scenario
     from gcs.commands import Commander
@@ -121,6 +146,14 @@ async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str 
     try:
         await station.open_vehicle_links(urls)
         if joystick:
+            if is_loopback_url(joystick):
+                mission.event(f"joystick port {joystick}: loopback only (MANUAL_CONTROL from this machine only; "
+                              "--joystick-expose to open it to a network)")
+            else:
+                mission.event(f"joystick port {joystick}: EXPOSED beyond loopback (--joystick-expose)")
+                if key is None:
+                    mission.event("warning: the joystick port is exposed and signing is off (no --key): any host "
+                                  "that can reach it and spoofs system id 255 can steer the leader")
             await station.open_joystick(joystick)
         for f in forward or []:
             await station.open_forward(f)

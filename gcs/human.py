@@ -8,9 +8,10 @@ the command stays continuous), and the stick vector is scaled to ``human.max_spe
 
 Frames: ``heading`` means x/y are in the leader's heading frame (forward, right); ``world`` means x
 is north and y is east (the stick's forward pointing north). z is up in both. Output is ENU.
-r (yaw) is read but not used: the formation keeps a constant heading. The operator lives in wall
-time, so staleness (``human.timeout_s``) is measured in wall seconds:
-no packet for that long means zero input.
+Out-of-range values (any axis beyond -1000..1000, z below 0) drop the whole packet (counted in
+``rejected_value``); they are never clamped. r (yaw) is range-checked but not used: the formation
+keeps a constant heading. The operator lives in wall time, so staleness (``human.timeout_s``) is
+measured in wall seconds: no packet for that long means zero input.
 """
 
 from __future__ import annotations
@@ -61,8 +62,12 @@ class HumanInput:
         if msg.target not in (0, self.leader_sysid):
             self.rejected_target += 1
             return False
-        if not (-1000 <= msg.x <= 1000 and -1000 <= msg.y <= 1000 and 0 <= msg.z <= 1000):
-            self.rejected_value += 1  # ArduCopter drops the whole packet when z < 0, too
+        if not (-1000 <= msg.x <= 1000 and -1000 <= msg.y <= 1000 and 0 <= msg.z <= 1000
+                and -1000 <= msg.r <= 1000):
+            # dropped, not clamped: an out-of-range axis means a broken or hostile sender, and clamping
+            # would turn it into full stick; ArduCopter drops the whole packet when z < 0, too. The
+            # previous command stays until human.timeout_s, then the input is zero.
+            self.rejected_value += 1
             return False
         b = self.deadband
         self._stick = np.array([_deadband(msg.x / 1000.0, b), _deadband(msg.y / 1000.0, b),

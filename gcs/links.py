@@ -18,6 +18,7 @@ and the link keeps running.
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import logging
 import os
 import socket
@@ -111,21 +112,69 @@ def load_signing_key(path: str) -> bytes:
     return key
 
 
+NEW_STREAM_WINDOW_10US = 6_000_000  # a new signed stream may start at most one minute behind our clock
+
+
+class GcsMAVLink(mavlink2.MAVLink):
+    """pymavlink's codec with a stricter incoming signature check.
+
+    pymavlink records a packet's timestamp for its stream (link id, system, component) *before* it
+    checks the signature, so one forged or bit-flipped packet with a far-future timestamp would make
+    every later genuine packet of that stream look like a replay (a one-packet denial of service).
+    Here the signature is checked first and only a correctly signed packet moves the stream's
+    timestamp (as ArduPilot's ``mavlink_signature_check``). Replays (timestamp not above the last
+    accepted one of the stream, or a new stream more than a minute behind our clock) are refused.
+    Every refusal is counted in ``reject_reasons``: ``unsigned``, ``bad_signature``, ``replay``."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.reject_reasons = {"unsigned": 0, "bad_signature": 0, "replay": 0}
+        self._signed_reject: str | None = None
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        sg = self.signing
+        assert sg.secret_key is not None
+        h = hashlib.sha256()
+        h.update(sg.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            self._signed_reject = "bad_signature"
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        last = sg.stream_timestamps.get(stream)
+        if (last is not None and timestamp <= last) or (last is None and timestamp + NEW_STREAM_WINDOW_10US
+                                                        < sg.timestamp):
+            self._signed_reject = "replay"
+            return False
+        sg.stream_timestamps[stream] = timestamp
+        sg.timestamp = max(sg.timestamp, timestamp)
+        return True
+
+    def _refuse(self, _mav: Any, _msg_id: int) -> bool:
+        why = self._signed_reject or "unsigned"
+        self._signed_reject = None
+        self.reject_reasons[why] += 1
+        return False
+
+
 def new_codec(src_system: int, src_component: int = MAV_COMP_ID_MISSIONPLANNER, key: bytes | None = None,
               link_id: int = 0) -> Any:
     """A fresh MAVLink 2 codec (own sequence numbers and parser state).
 
     With ``key``: every outgoing message is signed (``link_id`` tells this link's stream apart, the
     timestamp starts at the wall clock and only grows) and only correctly signed input is accepted;
-    anything else becomes BAD_DATA and is counted, never dispatched."""
-    mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    anything else (unsigned, wrongly signed, replayed) becomes BAD_DATA and is counted by reason in
+    ``mav.reject_reasons``, never dispatched."""
+    mav = GcsMAVLink(None, srcSystem=src_system, srcComponent=src_component)
     mav.robust_parsing = True  # garbage bytes become BAD_DATA instead of exceptions
     if key is not None:
         mav.signing.secret_key = key
         mav.signing.sign_outgoing = True
         mav.signing.link_id = link_id & 0xFF
         mav.signing.timestamp = int(max(time.time() - SIGNING_EPOCH_S, 0.0) * 100_000)
-        mav.signing.allow_unsigned_callback = lambda _mav, _msg_id: False  # refuse, but count it
+        mav.signing.allow_unsigned_callback = mav._refuse  # refuse, but count it by reason
     return mav
 
 
@@ -146,6 +195,7 @@ class Link:
         self.tx_messages = 0
         self.tx_dropped = 0  # no peer yet (udpin before the first packet) or write failure
         self.handler_errors = 0
+        self.rx_unverifiable = 0  # unknown message ids while signing is on (their signature is never checked)
         self.closed = False
         self._transport: Any = None
         self._peer: tuple[str, int] | None = None
@@ -173,6 +223,10 @@ class Link:
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 self.rx_bad += 1
+                continue
+            if self.mav.signing.secret_key is not None and isinstance(msg, mavlink2.MAVLink_unknown):
+                # pymavlink returns unknown message ids before it checks the signature: unverifiable
+                self.rx_unverifiable += 1
                 continue
             self.rx_messages += 1
             if addr is not None:
@@ -303,8 +357,11 @@ class Link:
 
     def stats(self) -> dict[str, int]:
         sg = self.mav.signing
+        rr = getattr(self.mav, "reject_reasons", {})
         return {"rx_messages": self.rx_messages, "rx_bad": self.rx_bad, "rx_bytes": self.rx_bytes,
                 "rx_bad_signature": sg.badsig_count, "rx_unsigned_rejected": sg.reject_count,
+                "rx_signing_unsigned": rr.get("unsigned", 0), "rx_signing_bad_signature": rr.get("bad_signature", 0),
+                "rx_signing_replay": rr.get("replay", 0), "rx_signing_unverifiable": self.rx_unverifiable,
                 "tx_messages": self.tx_messages, "tx_dropped": self.tx_dropped,
                 "handler_errors": self.handler_errors}
 
@@ -323,6 +380,46 @@ class _Datagram(asyncio.DatagramProtocol):
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable on udpout before the vehicle is up: expected, not fatal
         log.debug("%s: %s", self.link.url, exc)
+
+
+class _UdpSocket:
+    """A non-blocking UDP socket read by the event loop's reader: each wake-up drains every queued
+    datagram (up to ``DRAIN_MAX``), so after a pause of the ground station every vehicle's backlog is
+    decoded before the next control tick runs (asyncio's datagram transport reads one datagram per
+    wake-up and lets a tick see some vehicles' fresh packets next to others' stale ones)."""
+
+    DRAIN_MAX = 4096
+
+    def __init__(self, sock: socket.socket, link: Link) -> None:
+        self.sock = sock
+        self.link = link
+        self._proto = _Datagram(link)
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(sock.fileno(), self._read_ready)
+
+    def _read_ready(self) -> None:
+        for _ in range(self.DRAIN_MAX):
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # ICMP port unreachable before the vehicle is up: expected
+                self._proto.error_received(exc)
+                return
+            self._proto.datagram_received(data, addr)
+
+    def sendto(self, buf: bytes, addr: tuple[str, int] | None = None) -> None:
+        if addr is None:
+            self.sock.send(buf)
+        else:
+            self.sock.sendto(buf, addr)
+
+    def close(self) -> None:
+        try:
+            self._loop.remove_reader(self.sock.fileno())
+        except (ValueError, RuntimeError):
+            pass
+        self.sock.close()
 
 
 class _Stream(asyncio.Protocol):
@@ -382,7 +479,7 @@ async def open_link(url: str, src_system: int = 255, on_message: MessageHandler 
             else:
                 sock.connect((addr.host, addr.port))
             sock.setblocking(False)
-            link._transport, _ = await loop.create_datagram_endpoint(lambda: _Datagram(link), sock=sock)
+            link._transport = _UdpSocket(sock, link)
         elif addr.kind == "tcp":
             deadline = loop.time() + connect_timeout_s
             while True:

@@ -9,6 +9,18 @@ takes every vehicle to a safe state: hold (keep streaming position-hold setpoint
 seconds), then land all, wait until they are down, disarm. Setpoints are only ever sent by the
 control tick, so nothing streams once the ground station stops; the autopilots' own setpoint
 timeouts (ArduPilot GUID_TIMEOUT, PX4 COM_OF_LOSS_T) then stop the vehicles.
+
+Re-attach: a ground station that finds vehicles already armed (the previous one was killed) never
+arms or takes off: it logs each armed vehicle with why it counts as airborne (EXTENDED_SYS_STATE
+landed_state, altitude above home, HEARTBEAT system_status), requests telemetry, holds where they
+are for ``hold_before_land_s``, lands every armed vehicle and disarms it (exit code 1 when all are
+down, 4 otherwise; ``reattached: true`` in summary.json).
+
+Lost and faulty vehicles (see :mod:`gcs.supervisor`): every one makes the others hold, then all land.
+A vehicle that cannot fly (tilted, spinning, off its velocity command: a motor loss) is landed
+first while the others hold ``CLEAR_OF_FAULTY_M`` horizontally clear of it; then the others land.
+Commands to the vehicles are retried at least ``MIN_RETRIES`` times with the ACK timeout in the
+vehicle's clock (:mod:`gcs.adapters`), so a lossy link does not fail a take-off or a landing.
 """
 
 from __future__ import annotations
@@ -19,6 +31,7 @@ import logging
 import math
 import signal
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +47,9 @@ from gcs.supervisor import Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState
 
 log = logging.getLogger("gcs.mission")
+
+
+CONFIRM_SILENT_POSITIONS = 5  # see Mission.position_ages
 
 
 class Phase(enum.Enum):
@@ -118,6 +134,7 @@ class Mission:
         self._log_trajectory = True
         self.need_ekf: list[bool] = []
         self.summary: dict[str, Any] | None = None
+        self.faulty = set()
 
     # -- logging ------------------------------------------------------------------------------
     def mission_time(self) -> float | None:
@@ -212,10 +229,7 @@ class Mission:
                        f"{'armed' if v.armed else 'disarmed'}")
         already = [v.sysid for v in self.vehicles if v.armed]
         if already:
-            self.result_reason = f"vehicle(s) {already} already armed: refusing to take over a flying vehicle"
-            self.event(self.result_reason)
-            self._write_summary()
-            return ExitCode.STARTUP
+            return await self._reattach(already)
 
         fly = asyncio.create_task(self._fly(), name="fly")
         stop = asyncio.create_task(self._abort_event.wait())
@@ -263,6 +277,56 @@ class Mission:
 
     _ticker_task: asyncio.Task | None = None
     _armed_any = False
+
+    async def _reattach(self, armed: list[int]) -> int:
+        """Started while vehicles are armed (a previous ground station died): never arm or take off;
+        hold the airborne ones where they are, then land and disarm everything that is armed."""
+        g = self.scenario.gcs
+        vs, ads = self.vehicles, self.adapters
+        local = self.scenario.vehicles.position_source == "local"
+        self.reattached = True
+        self._armed_any = True
+        self.event(f"re-attach: vehicle(s) {armed} already armed (a previous ground station stopped?): "
+                   "no arming, no take-off; hold, then land and disarm")
+        try:
+            await asyncio.gather(*[a.request_telemetry(v, g.rate_hz, local) for v, a in zip(vs, ads, strict=True)],
+                                 return_exceptions=True)
+            await self._all([wait_until(v, lambda v=v: v.clock.valid and v.position_enu is not None
+                                        and v.yaw_ned_rad is not None, 10.0, "position and attitude telemetry")
+                             for v in vs])
+        except (VehicleTimeoutError, CommandError) as exc:
+            self.event(f"re-attach: {exc}; landing without a hold")
+        for v, a in zip(vs, ads, strict=True):
+            if v.armed:
+                air = self._airborne_reason(v)
+                self.event(f"re-attach: vehicle {v.sysid} armed, mode {a.mode_name(v)}, "
+                           f"{'airborne: ' + air if air else 'on the ground'}")
+        self.pacer = Pacer(vs[0].clock, g.rate_hz)
+        self._ticker_task = asyncio.create_task(self._ticker(), name="control-tick")
+        self.hold_positions = self.positions()
+        if np.all(np.isfinite(self.hold_positions)):
+            self.stream_mode = "hold"
+        self.result_reason = f"re-attached to armed vehicle(s) {armed}: held, landed"
+        landed = await self._safe_down(Level.HOLD, f"re-attach to armed vehicle(s) {armed}")
+        self._ticker_task.cancel()
+        self._write_summary()
+        self._enter(Phase.DONE, f"{self.result_reason}; "
+                                f"{'all vehicles landed and disarmed' if landed else 'NOT all vehicles landed'}")
+        return ExitCode.ABORTED if landed else ExitCode.NOT_LANDED
+
+    reattached = False
+    faulty: set[int] = set()  # indices of vehicles that cannot fly (motor loss, loss of control)
+
+    @staticmethod
+    def _airborne_reason(v: VehicleState) -> str:
+        """Why an armed vehicle counts as flying ('' = on the ground)."""
+        if v.landed_state is not None and v.landed_state != MAV_LANDED_STATE_ON_GROUND:
+            return f"EXTENDED_SYS_STATE landed_state {v.landed_state}"
+        if v.relative_alt_m is not None and v.relative_alt_m > 0.3:
+            return f"{v.relative_alt_m:.1f} m above home"
+        if v.system_status == 4 and v.landed_state is None:
+            return "HEARTBEAT system_status ACTIVE"
+        return ""
 
     async def _all(self, coros: list) -> None:
         """Run per-vehicle steps concurrently; the first failure is raised after all have finished."""
@@ -400,10 +464,15 @@ class Mission:
                 self.event(f"hold interrupted: {exc}")
         self.t_land = self.mission_time()
         self._log_trajectory = False
-        self._enter(Phase.LAND, f"{reason}: landing {[v.sysid for v, _ in airborne]}")
+        to_land = airborne
+        faulty = [(v, a) for k, (v, a) in enumerate(zip(vs, ads, strict=True)) if k in self.faulty and v.armed]
+        if faulty and self.stream_mode == "hold" and len(faulty) < len(airborne):
+            await self._land_faulty_first(faulty)
+            to_land = [(v, a) for v, a in airborne if v.armed and not self._landed(v)]
+        self._enter(Phase.LAND, f"{reason}: landing {[v.sysid for v, _ in to_land]}")
         self.stream_mode = None  # setpoints would fight the landing
-        results = await asyncio.gather(*[a.land(v) for v, a in airborne], return_exceptions=True)
-        for (v, a), r in zip(airborne, results, strict=True):
+        results = await asyncio.gather(*[a.land(v) for v, a in to_land], return_exceptions=True)
+        for (v, a), r in zip(to_land, results, strict=True):
             if isinstance(r, BaseException):
                 self.event(f"vehicle {v.sysid}: land failed ({r}); retrying")
                 try:
@@ -414,7 +483,7 @@ class Mission:
         heights = [v.relative_alt_m or 0.0 for v, _ in airborne]
         timeout = max(heights) / self.opt.land_speed_m_s + 30.0
         ages = dict(zip([v.sysid for v in vs], self.position_ages(), strict=True))
-        reachable = [(v, a) for v, a in airborne if ages[v.sysid] < self.scenario.safety.stale_telemetry_s]
+        reachable = [(v, a) for v, a in to_land if ages[v.sysid] < self.scenario.safety.stale_telemetry_s]
         waits = await asyncio.gather(*[wait_until(v, lambda v=v: self._landed(v), timeout, "landed")
                                        for v, _ in reachable], return_exceptions=True)
         for (v, _), r in zip(reachable, waits, strict=True):
@@ -431,6 +500,47 @@ class Mission:
         up = [v.sysid for v, _ in airborne if v.armed]
         self.event(f"disarmed: {down}" + (f"; NOT confirmed landed/disarmed: {up}" if up else ""))
         return not up
+
+    CLEAR_OF_FAULTY_M = 3.0  # while a vehicle that cannot fly comes down, the others hold this far from it
+
+    async def _land_faulty_first(self, faulty: list[tuple[VehicleState, Autopilot]]) -> None:
+        """A vehicle that cannot fly (motor loss) drifts while it comes down: land it first while the
+        others keep holding, pushed at least CLEAR_OF_FAULTY_M horizontally clear of it."""
+        ids = [v.sysid for v, _ in faulty]
+        self.event(f"vehicle(s) {ids} cannot fly: landing them first; the others hold at least "
+                   f"{self.CLEAR_OF_FAULTY_M:g} m clear of them")
+        for (v, _), r in zip(faulty, await asyncio.gather(*[a.land(v) for v, a in faulty], return_exceptions=True),
+                             strict=True):
+            if isinstance(r, BaseException):
+                self.event(f"vehicle {v.sysid}: land failed ({r})")
+        timeout = max(v.relative_alt_m or 0.0 for v, _ in faulty) / self.opt.land_speed_m_s + 30.0
+        waits = await asyncio.gather(*[wait_until(v, lambda v=v: self._landed(v), timeout, "landed")
+                                       for v, _ in faulty], return_exceptions=True)
+        down = [v.sysid for (v, _), w in zip(faulty, waits, strict=True) if not isinstance(w, BaseException)]
+        self.event(f"vehicle(s) {down} down; landing the others" if down else
+                   f"vehicle(s) {ids} not confirmed down within {timeout:.0f} s; landing the others anyway")
+
+    def _clear_of_faulty(self, targets: np.ndarray, p: np.ndarray) -> np.ndarray:
+        if not self.faulty:
+            return targets
+        out = targets.copy()
+        for f in self.faulty:
+            if not np.all(np.isfinite(p[f])):
+                continue
+            out[f] = p[f]  # never drive it: it is landing or out of control
+            for k in range(len(out)):
+                if k in self.faulty:
+                    continue
+                d = out[k, :2] - p[f, :2]
+                n = float(np.linalg.norm(d))
+                if n >= self.CLEAR_OF_FAULTY_M:
+                    continue
+                if n < 1e-6:
+                    d = p[k, :2] - p[f, :2]
+                    n = float(np.linalg.norm(d))
+                    d, n = (d, n) if n > 1e-6 else (np.array([1.0, 0.0]), 1.0)
+                out[k, :2] = p[f, :2] + d / n * self.CLEAR_OF_FAULTY_M
+        return out
 
     # -- control tick -------------------------------------------------------------------------
     def positions(self, ahead_s: float = 0.0) -> np.ndarray:
@@ -489,8 +599,10 @@ class Mission:
         elif mode == "hover":
             v_enu = goto_velocity(p, self.hover_targets, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
         elif mode == "hold" and self.hold_positions is not None:
-            v_enu = goto_velocity(p, self.hold_positions, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
+            v_enu = goto_velocity(p, self._clear_of_faulty(self.hold_positions, p), self.opt.hover_gain_per_s,
+                                  self.opt.hover_speed_m_s)
         if v_enu is not None:
+            self._record_commands(t, v_enu)
             frd = world_to_heading_frd(v_enu, yaws)
             for k, (v, a) in enumerate(zip(vs, self.adapters, strict=True)):
                 tb = int(v.clock.now_s() * 1000)
@@ -499,10 +611,45 @@ class Mission:
         if self.supervise:
             self._supervise(p, out)
 
+    TRACK_WINDOW_S = 1.0  # a vehicle follows its command if it matches any command of this last window
+
+    def _record_commands(self, t: float, v_enu: np.ndarray) -> None:
+        if not hasattr(self, "_cmd_hist"):
+            self._cmd_hist: deque = deque()
+            self._off_since: list[float | None] = [None] * len(self.vehicles)
+            self._off_what: list[str] = [""] * len(self.vehicles)
+        self._cmd_hist.append((t, np.array(v_enu, dtype=float)))
+        while self._cmd_hist and self._cmd_hist[0][0] < t - self.TRACK_WINDOW_S:
+            self._cmd_hist.popleft()
+
+    def _tracking(self, t: float) -> list[tuple[float, str]]:
+        """Per vehicle: vehicle seconds it has been unable to follow its velocity command, and how."""
+        from gcs.supervisor import MAX_YAW_RATE_RAD_S, TRACK_ERR_XY_M_S, TRACK_ERR_Z_M_S
+        hist = getattr(self, "_cmd_hist", None)
+        if not hist or hist[-1][0] - hist[0][0] < 0.5 * self.TRACK_WINDOW_S:
+            return [(0.0, "")] * len(self.vehicles)
+        cmds = np.stack([c for _, c in hist])  # (T, n, 3)
+        out = []
+        for k, v in enumerate(self.vehicles):
+            err = cmds[:, k, :] - v.velocity_enu
+            exy = float(np.min(np.linalg.norm(err[:, :2], axis=1)))
+            ez = float(np.min(np.abs(err[:, 2])))
+            spin = abs(v.yaw_rate_rad_s)
+            if exy > TRACK_ERR_XY_M_S or ez > TRACK_ERR_Z_M_S or spin > MAX_YAW_RATE_RAD_S:
+                self._off_since[k] = self._off_since[k] if self._off_since[k] is not None else t
+                self._off_what[k] = (f"velocity error {exy:.1f} m/s horizontal, {ez:.1f} m/s vertical, "
+                                     f"yaw rate {spin:.2f} rad/s for a command of 0")
+            else:
+                self._off_since[k] = None
+            out.append((t - self._off_since[k] if self._off_since[k] is not None else 0.0, self._off_what[k]))
+        return out
+
     def _supervise(self, p: np.ndarray, out: Any) -> None:
         ages = self.position_ages()
-        health = [VehicleHealth(v.sysid, age, a.in_offboard(v), a.mode_name(v))
-                  for v, a, age in zip(self.vehicles, self.adapters, ages, strict=True)]
+        track = self._tracking(self.vehicles[0].clock.now_s())
+        health = [VehicleHealth(v.sysid, age, a.in_offboard(v), a.mode_name(v), v.tilt_rad, tr[0], tr[1],
+                                v.recent_loss)
+                  for v, a, age, tr in zip(self.vehicles, self.adapters, ages, track, strict=True)]
         worst = None
         ratio = None
         if out is not None:
@@ -511,6 +658,10 @@ class Mission:
             worst = (int(out.edge_i[k]), int(out.edge_j[k])) if len(out.bound_ratio) else None
         pf = np.where(np.isfinite(p), p, 0.0) if not np.all(np.isfinite(p)) else p
         d = self.supervisor.check(pf, health, ratio, worst, check_modes=self.check_modes)
+        if d.level >= Level.HOLD:
+            from gcs.supervisor import MAX_TILT_RAD, TRACK_TIME_S
+            self.faulty |= {k for k, h in enumerate(health) if h.tilt_rad > MAX_TILT_RAD
+                            or h.not_following_s >= TRACK_TIME_S}
         if d.level == Level.WARN:
             for r in d.reasons:
                 self.event(f"warning: {r}")
@@ -530,9 +681,31 @@ class Mission:
         newest = max(arrivals)
         silent_s = time.monotonic() - newest
         ages = [(newest - a) * rate if math.isfinite(a) else math.inf for a in arrivals]
-        if silent_s > self.scenario.safety.stale_telemetry_s:
+        stale = self.scenario.safety.stale_telemetry_s
+        if silent_s > stale:
             ages = [max(age, silent_s) for age in ages]
+        # between stale/2 and stale, a vehicle counts as silent only once most of the others have
+        # delivered CONFIRM_SILENT_POSITIONS positions since its last one: after a stall, a simulator
+        # at --speedup K resumes vehicle by vehicle, and a few ms of wall skew are K times more in
+        # vehicle time; a vehicle that really went silent is confirmed within 0.25 s at 20 Hz
+        counts = [v.positions_received for v in self.vehicles]
+        if len(self._pos_seen) != len(counts):
+            self._pos_seen = [-1] * len(counts)
+            self._pos_snap = [list(counts) for _ in counts]
+        for k, c in enumerate(counts):
+            if c != self._pos_seen[k]:
+                self._pos_seen[k] = c
+                self._pos_snap[k] = list(counts)
+        if len(counts) > 1:
+            for k, age in enumerate(ages):
+                if stale / 2 < age <= stale:
+                    fresh = sorted(counts[j] - self._pos_snap[k][j] for j in range(len(counts)) if j != k)
+                    if fresh[len(fresh) // 2] < CONFIRM_SILENT_POSITIONS:
+                        ages[k] = stale / 2
         return ages
+
+    _pos_seen: list[int] = []
+    _pos_snap: list[list[int]] = []
 
     def _log_row(self, t: float, p: np.ndarray) -> None:
         # the engaged window only, in mission time (t = 0 at engagement), like every run directory;
@@ -578,6 +751,8 @@ class Mission:
             "ticks_skipped": self.pacer.skipped if self.pacer else 0,
             "human": self.human.counters() if self.human is not None else None,
             "links": self.station.link_stats(),
+            "rejected": self.station.rejected_counters(),
+            "reattached": self.reattached,
             "autopilots": [a.name for a in self.adapters],
             "autopilot": (self.adapters[0].name if len({a.name for a in self.adapters}) == 1
                           else [a.name for a in self.adapters]) if self.adapters else None,
@@ -596,6 +771,9 @@ class Mission:
                 summary = {"mission_complete": False, "source": "estimate",
                            "feedforward": self.scenario.formation.feedforward, "note": f"no figures: {exc}"}
         summary.update(extra)
+        rej = extra["rejected"]
+        self.event("rejected input: " + ", ".join(f"{k} {v}" for k, v in rej.items() if k != "total")
+                   + f" (total {rej['total']})")
         from formation.metrics import write_summary
         write_summary(self.run_dir.path / "summary.json", summary)
         self.summary = summary

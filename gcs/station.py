@@ -53,6 +53,8 @@ class GroundStation:
         self.conflicts: list[str] = []
         self.unknown_sysids: dict[int, str] = {}
         self.duplicate_packets = 0
+        self.unknown_packets = 0  # from system ids that are not (yet) a vehicle of ours
+        self.foreign_acks = 0  # COMMAND_ACK addressed to another ground station
         self.forwarder = Forwarder(self._links_for_target, self._manual_control)
         self._tasks: list[asyncio.Task] = []
         # mission time (s since engagement) and the leader's clock (ms), None before engagement;
@@ -81,6 +83,32 @@ class GroundStation:
 
     def link_stats(self) -> dict[str, dict[str, int]]:
         return {link.url: link.stats() for link in self.links + self.joystick_links + self.forwarder.links}
+
+    def rejected_counters(self) -> dict[str, int]:
+        """Every input refused so far, by reason (also written to events.log and summary.json)."""
+        out: dict[str, int] = {"undecodable": 0, "signing_unsigned": 0, "signing_bad_signature": 0,
+                               "signing_replay": 0}
+        for link in self.links + self.joystick_links + self.forwarder.links:
+            st = link.stats()
+            # BAD_DATA includes every signing refusal: count those under their own reason only
+            signing = st["rx_signing_unsigned"] + st["rx_signing_bad_signature"] + st["rx_signing_replay"]
+            out["undecodable"] += max(st["rx_bad"] - signing, 0)
+            out["signing_unsigned"] += st["rx_signing_unsigned"]
+            out["signing_bad_signature"] += st["rx_signing_bad_signature"]
+            out["signing_replay"] += st["rx_signing_replay"]
+            out["signing_unverifiable"] = out.get("signing_unverifiable", 0) + st["rx_signing_unverifiable"]
+        out["invalid_values"] = sum(v.rejected_total for v in self.by_sysid.values())
+        out["unknown_system"] = self.unknown_packets
+        out["duplicate_system"] = self.duplicate_packets
+        out["foreign_ack"] = self.foreign_acks
+        out["unmatched_ack"] = self.commander.unmatched_acks
+        out["unroutable_from_ui"] = self.forwarder.unroutable_in
+        if self.human is not None:
+            out["manual_control_sender"] = self.human.rejected_sender
+            out["manual_control_target"] = self.human.rejected_target
+            out["manual_control_value"] = self.human.rejected_value
+        out["total"] = sum(out.values())
+        return out
 
     def start_heartbeat(self) -> None:
         self._tasks.append(asyncio.create_task(self._heartbeat(), name="gcs-heartbeat"))
@@ -124,8 +152,11 @@ class GroundStation:
         v = self.by_sysid.get(src)
         if v is None:
             if mtype != "HEARTBEAT" or msg.get_srcComponent() != 1 or msg.type == MAV_TYPE_GCS:
+                if src not in self.system_ids:
+                    self.unknown_packets += 1
                 return
             if src not in self.system_ids:
+                self.unknown_packets += 1
                 if src not in self.unknown_sysids:
                     self.unknown_sysids[src] = link.url
                     self.event(f"ignoring system {src} on {link.url}: not in vehicles.system_ids "
@@ -149,6 +180,8 @@ class GroundStation:
             target = getattr(msg, "target_system", 0)
             if target in (0, self.gcs_sysid):
                 self.commander.handle_ack(src, msg)
+            else:
+                self.foreign_acks += 1
         if msg.get_srcComponent() == 1 or mtype != "HEARTBEAT":
             v.handle(msg, time.monotonic())
         self.forwarder.relay_out(msg)

@@ -6,8 +6,20 @@ Checked every control tick (thresholds from ``scenario.safety``):
 - minimum pair distance below ``min_pair_distance_m``: hold all (then land);
 - geofence: outside the workspace sphere shrunk by ``geofence_margin_m`` or below the floor plus
   the margin: hold all (then land);
-- stale telemetry (no position for ``stale_telemetry_s`` vehicle seconds) or a vehicle that has left
-  GUIDED/OFFBOARD (a pilot took over, a failsafe fired): that vehicle is lost; hold all, then land.
+- stale telemetry: a vehicle whose newest position is older than ``stale_telemetry_s / 2`` (vehicle
+  seconds) is *silent* and one older than ``stale_telemetry_s`` is *lost*: either way hold all, then
+  land (with the default 1 s, the others hold within 0.5 s + one control tick of the last position);
+- a vehicle that has left GUIDED/OFFBOARD (a pilot took over, a failsafe fired): lost; hold, land;
+- a vehicle that cannot fly (motor loss, loss of control): tilted beyond ``MAX_TILT_RAD`` (45 deg,
+  more than any velocity controller commands), or not following its command for ``TRACK_TIME_S``
+  vehicle seconds: horizontal velocity error > ``TRACK_ERR_XY_M_S``, vertical > ``TRACK_ERR_Z_M_S``
+  (against every command of the last second), or turning faster than ``MAX_YAW_RATE_RAD_S`` while
+  commanded a yaw rate of 0 (a weak rotor leaves a yaw torque the others cannot cancel: the vehicle
+  spins): lost; hold all, then land;
+- a degraded downlink: more than ``MAX_LINK_LOSS`` of a vehicle's packets missing (MAVLink sequence
+  numbers over the last 200 arrivals): hold all, then land, before late positions can break a bound.
+
+These constants are not in ``scenario.safety`` (yet); they are the module's defaults.
 
 The supervisor only decides; the mission acts and logs. Warnings are reported once per crossing.
 """
@@ -45,7 +57,18 @@ class VehicleHealth:
     position_age_s: float  # vehicle seconds since the last position sample
     in_offboard: bool  # GUIDED / OFFBOARD
     mode_name: str
+    tilt_rad: float = 0.0  # from ATTITUDE
+    not_following_s: float = 0.0  # vehicle seconds it has been off its velocity command
+    tracking_error: str = ""  # what is off (for the reason)
+    link_loss: float = 0.0  # fraction of its recent packets missing
 
+
+MAX_TILT_RAD = 0.785  # 45 deg
+TRACK_ERR_XY_M_S = 2.0
+TRACK_ERR_Z_M_S = 1.0
+MAX_YAW_RATE_RAD_S = 0.5  # about 29 deg/s; the ground station always commands yaw rate 0
+TRACK_TIME_S = 1.0
+MAX_LINK_LOSS = 0.2
 
 LATE_POSITION_S = 0.25  # a position this old (vehicle seconds) is named in every reason: likely the cause
 
@@ -65,6 +88,18 @@ class Supervisor:
             if h.position_age_s > s.stale_telemetry_s:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: no position for {h.position_age_s:.1f} s "
                                        f"(> stale_telemetry_s {s.stale_telemetry_s:g})")
+            elif h.position_age_s > s.stale_telemetry_s / 2:
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: no position for {h.position_age_s:.2f} s "
+                                       f"(> stale_telemetry_s/2 = {s.stale_telemetry_s / 2:g})")
+            if h.tilt_rad > MAX_TILT_RAD:
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: tilted {np.degrees(h.tilt_rad):.0f} deg "
+                                       f"(> {np.degrees(MAX_TILT_RAD):.0f}: loss of control, motor failure?)")
+            if h.not_following_s >= TRACK_TIME_S:
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: not following its velocity command for "
+                                       f"{h.not_following_s:.1f} s ({h.tracking_error}; motor failure?)")
+            if h.link_loss > MAX_LINK_LOSS:
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} link degraded: {100 * h.link_loss:.0f} % of its "
+                                       f"packets lost (> {100 * MAX_LINK_LOSS:.0f} %)")
             if check_modes and not h.in_offboard:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: left the offboard mode (now {h.mode_name})")
         p = np.asarray(positions_enu, dtype=float)
@@ -92,7 +127,13 @@ class Supervisor:
                                    f"{floor:g}")
         if max_bound_ratio is not None:
             edge = f" on edge {worst_edge}" if worst_edge is not None else ""
-            if max_bound_ratio >= s.land_bound_ratio:
+            stale_edge = worst_edge is not None and any(
+                0 <= k < len(health) and health[k].position_age_s > LATE_POSITION_S for k in worst_edge)
+            if max_bound_ratio >= s.land_bound_ratio and stale_edge:
+                # the ratio rests on an old position: hold (then land) rather than land at once
+                d.raise_to(Level.HOLD, f"bound ratio {max_bound_ratio:.3f}{edge} >= land_bound_ratio "
+                                       f"{s.land_bound_ratio:g} on a late position: hold first")
+            elif max_bound_ratio >= s.land_bound_ratio:
                 d.raise_to(Level.LAND, f"bound ratio {max_bound_ratio:.3f}{edge} >= land_bound_ratio "
                                        f"{s.land_bound_ratio:g}")
             elif max_bound_ratio >= s.hold_bound_ratio:

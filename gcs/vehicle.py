@@ -8,6 +8,12 @@ Yaw comes from ATTITUDE (NED, radians from north, clockwise), armed and mode fro
 
 Every message updates the vehicle's own clock (``time_boot_ms``): the ground station paces its
 control loop and its mission timeouts by that clock, never by packet arrival.
+
+Hostile or corrupted values never reach the control law: a message with a non-finite float or an
+out-of-range field (:func:`invalid_reason`: latitude beyond +-90 deg, an altitude outside -1..100 km,
+a speed above 100 m/s, a local position beyond 100 km, an attitude angle beyond +-2 pi, ...) is
+refused as a whole, counted in ``rejected`` by message type, and does not count as telemetry (so a
+vehicle sending only garbage goes stale and is treated as lost).
 """
 
 from __future__ import annotations
@@ -59,6 +65,51 @@ class TangentPlane:
         lat = self.lat0_deg + math.degrees(enu[1] / m)
         lon = self.lon0_deg + math.degrees(enu[0] / (n * math.cos(math.radians(self.lat0_deg))))
         return lat, lon, self.alt0_m + enu[2]
+
+
+MAX_ABS_ALT_MM = 100_000_000  # 100 km
+MIN_ALT_MM = -1_000_000  # -1 km (AMSL: the Dead Sea is at -430 m)
+MAX_SPEED_CM_S = 10_000  # 100 m/s
+MAX_LOCAL_M = 100_000.0  # 100 km from the EKF origin
+MAX_SPEED_M_S = 100.0
+LOSS_WINDOW_PACKETS = 200  # sequence-number loss estimate over this many arrivals
+
+
+def _finite(*xs: Any) -> bool:
+    try:
+        return all(math.isfinite(float(x)) for x in xs)
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+def invalid_reason(msg: Any) -> str | None:
+    """Why a telemetry message is unusable (None: fine). Only the types the ground station reads."""
+    t = msg.get_type()
+    if t == "GLOBAL_POSITION_INT":
+        if not -900_000_000 <= msg.lat <= 900_000_000 or not -1_800_000_000 <= msg.lon <= 1_800_000_000:
+            return f"lat/lon out of range ({msg.lat}, {msg.lon})"
+        if not MIN_ALT_MM <= msg.alt <= MAX_ABS_ALT_MM or not -MAX_ABS_ALT_MM <= msg.relative_alt <= MAX_ABS_ALT_MM:
+            return f"altitude out of range ({msg.alt}, {msg.relative_alt} mm)"
+        if max(abs(msg.vx), abs(msg.vy), abs(msg.vz)) > MAX_SPEED_CM_S:
+            return f"velocity out of range ({msg.vx}, {msg.vy}, {msg.vz} cm/s)"
+    elif t == "LOCAL_POSITION_NED":
+        if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz):
+            return "non-finite position or velocity"
+        if max(abs(msg.x), abs(msg.y), abs(msg.z)) > MAX_LOCAL_M or max(abs(msg.vx), abs(msg.vy),
+                                                                       abs(msg.vz)) > MAX_SPEED_M_S:
+            return "position or velocity out of range"
+    elif t == "ATTITUDE":
+        if not _finite(msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed):
+            return "non-finite attitude"
+        if max(abs(msg.roll), abs(msg.pitch), abs(msg.yaw)) > 2 * math.pi + 1e-6:
+            return "attitude angle beyond +-2 pi"
+    elif t == "GPS_RAW_INT":
+        if msg.fix_type > 8:
+            return f"fix_type {msg.fix_type} unknown"
+    elif t == "EXTENDED_SYS_STATE":
+        if msg.landed_state > 4:
+            return f"landed_state {msg.landed_state} unknown"
+    return None
 
 
 class VehicleClock:
@@ -137,8 +188,17 @@ class VehicleState:
         self.position_enu: np.ndarray | None = None
         self.velocity_enu = np.zeros(3)
         self.position_t_s = 0.0  # vehicle time of the position sample
+        self.positions_received = 0
         self.relative_alt_m: float | None = None
         self.yaw_ned_rad: float | None = None
+        self.roll_rad = 0.0
+        self.yaw_rate_rad_s = 0.0
+        self.pitch_rad = 0.0
+        self.rejected: dict[str, int] = {}  # message type -> refused (invalid values)
+        self.seq_lost = 0  # autopilot packets missing from its sequence numbers (downlink loss)
+        self.seq_received = 0
+        self._last_seq: int | None = None
+        self._gaps: deque[int] = deque(maxlen=LOSS_WINDOW_PACKETS)  # packets missing before each arrival
         self.sensors_present = 0
         self.sensors_health = 0
         self.gps_fix_type = 0
@@ -200,9 +260,38 @@ class VehicleState:
         return fut
 
     # -- message dispatch ---------------------------------------------------------------------
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+    def _count_seq(self, msg: Any) -> None:
+        if msg.get_srcComponent() != 1:
+            return
+        seq = msg.get_seq()
+        if self._last_seq is not None:
+            gap = (seq - self._last_seq) % 256
+            if gap == 0 or gap >= 128:
+                return  # duplicate or late (reordered) packet: neither lost nor new
+            self.seq_lost += gap - 1
+            self._gaps.append(gap - 1)
+        self._last_seq = seq
+        self.seq_received += 1
+
+    @property
+    def recent_loss(self) -> float:
+        """Fraction of the autopilot's last packets (up to LOSS_WINDOW_PACKETS) that never arrived."""
+        if len(self._gaps) < LOSS_WINDOW_PACKETS // 2:
+            return 0.0
+        lost = sum(self._gaps)
+        return lost / (lost + len(self._gaps))
+
     def handle(self, msg: Any, wall_s: float | None = None) -> None:
         wall = time.monotonic() if wall_s is None else wall_s
         mtype = msg.get_type()
+        self._count_seq(msg)
+        if invalid_reason(msg) is not None:
+            self.rejected[mtype] = self.rejected.get(mtype, 0) + 1
+            return
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None:
             self.clock.add(tb, wall)
@@ -244,6 +333,7 @@ class VehicleState:
         self.velocity_enu = np.array([msg.vy, msg.vx, -msg.vz]) / 100.0
         self.position_t_s = msg.time_boot_ms / 1000.0
         self.relative_alt_m = msg.relative_alt / 1000.0
+        self.positions_received += 1
 
     def _on_local_position(self, msg: Any) -> None:
         if self.local_offset_enu is None:
@@ -251,9 +341,19 @@ class VehicleState:
         self.position_enu = np.array([msg.y, msg.x, -msg.z]) + self.local_offset_enu
         self.velocity_enu = np.array([msg.vy, msg.vx, -msg.vz])
         self.position_t_s = msg.time_boot_ms / 1000.0
+        self.positions_received += 1
 
     def _on_attitude(self, msg: Any) -> None:
         self.yaw_ned_rad = float(msg.yaw)
+        self.roll_rad = float(msg.roll)
+        self.pitch_rad = float(msg.pitch)
+        self.yaw_rate_rad_s = float(msg.yawspeed)
+
+    @property
+    def tilt_rad(self) -> float:
+        """Angle between the body z axis and the vertical."""
+        c = math.cos(self.roll_rad) * math.cos(self.pitch_rad)
+        return math.acos(max(-1.0, min(1.0, c)))
 
     def _on_sys_status(self, msg: Any) -> None:
         self.sensors_present = msg.onboard_control_sensors_present

@@ -1,0 +1,357 @@
+"""``formation bench faults``: fly short fault scenarios (``formation sim`` + ``formation gcs`` as
+processes over loopback UDP) a few times each and print a table from the simulator's truth.
+
+Cases (scenario 1; faults at simulated t = ``FAULT_T_S``, while the formation is engaged):
+
+- ``follower-silent`` / ``leader-silent``: the vehicle's radio dies for good;
+- ``motor``: a follower's rotor 0 drops to 30 % thrust;
+- ``mode``: a pilot switches a follower to LOITER;
+- ``loss10``: 10 % loss, 50 +- 20 ms delay on every vehicle link (must complete);
+- ``loss30``: 30 % loss, same delay; ``outage1s``: 1 s outages every 10 s on average;
+- ``gcs-kill``: the ground station is SIGKILLed mid-flight and a new one started (re-attach);
+- ``signed``: signing on (``formation keygen``, ``sim/gcs --key``), an intruder sends unsigned and
+  wrongly signed commands, setpoints and MANUAL_CONTROL.
+
+Columns: runs, missions completed (every waypoint reached, from truth), bound breaches (runs whose
+truth ``max_bound_ratio`` >= 1 over the engaged window up to the ground station's first safety action
+or the start of landing: after that the formation is deliberately dissolved), contacts (runs with a
+contact or ground impact event), packets rejected (the ground station's ``rejected.total``, plus the
+simulator's rejected input), and the ground station's reaction (mean vehicle seconds from the fault
+to its hold) and outcome.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMATION = str(Path(sys.executable).with_name("formation"))
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "configs" / "scenario1.yaml"
+FAULT_T_S = 45.0
+GUID_TIMEOUT_S = 3.0
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    faults: tuple[dict, ...] = ()
+    sim_args: tuple[str, ...] = ()
+    must_complete: bool = False
+    kill_gcs: bool = False
+    signed: bool = False
+    faulty: int | None = None  # vehicle index with the fault
+
+
+CASES = {c.name: c for c in (
+    Case("follower-silent", ({"t_s": FAULT_T_S, "kind": "silent", "vehicle": 2},), faulty=2),
+    Case("leader-silent", ({"t_s": FAULT_T_S, "kind": "silent", "vehicle": 0},), faulty=0),
+    Case("motor", ({"t_s": FAULT_T_S, "kind": "motor", "vehicle": 3, "motor": 0, "thrust_factor": 0.3},), faulty=3),
+    Case("mode", ({"t_s": FAULT_T_S, "kind": "mode", "vehicle": 1, "mode": "LOITER"},), faulty=1),
+    Case("loss10", sim_args=("--loss", "0.1", "--delay-ms", "50", "--jitter-ms", "20"), must_complete=True),
+    Case("loss30", sim_args=("--loss", "0.3", "--delay-ms", "50", "--jitter-ms", "20")),
+    Case("outage1s", sim_args=("--burst-loss", "1.0", "--burst-every", "10")),
+    Case("gcs-kill", kill_gcs=True),
+    Case("signed", signed=True, must_complete=True),
+)}
+
+
+@dataclass
+class Result:
+    case: str
+    gcs_code: int | None = None
+    completed: bool = False
+    max_bound_ratio: float = float("nan")
+    contacts: int = 0
+    min_altitude_m: float = float("nan")
+    min_pair_distance_m: float = float("nan")
+    rejected_gcs: int = 0
+    rejected_sim: int = 0
+    reaction_s: float | None = None  # vehicle seconds from the fault to the ground station's hold
+    abort_reason: str = ""
+    exit_reason: str = ""
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+def write_scenario(path: Path, faults: tuple[dict, ...]) -> Path:
+    text = SCENARIO.read_text()
+    if faults:
+        text += "faults:\n" + "".join("  - " + json.dumps(f) + "\n" for f in faults)
+    path.write_text(text)
+    return path
+
+
+def _wait_text(path: Path, needle: str, timeout_s: float, proc: subprocess.Popen | None = None) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if path.exists() and needle in path.read_text():
+            return True
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.05)
+    return False
+
+
+def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+class Intruder(threading.Thread):
+    """Unsigned and wrongly signed traffic: arm/land commands and setpoints to every vehicle port,
+    MANUAL_CONTROL to the joystick port, at 25 Hz."""
+
+    def __init__(self, vehicle_ports: list[int], joystick_port: int | None) -> None:
+        super().__init__(daemon=True)
+        self.vehicle_ports = vehicle_ports
+        self.joystick_port = joystick_port
+        self.stop_flag = threading.Event()
+        self.sent = 0
+
+    def run(self) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as m2
+
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        plain = m2.MAVLink(None, srcSystem=255, srcComponent=190)
+        forged = m2.MAVLink(None, srcSystem=255, srcComponent=190)
+        forged.signing.secret_key = bytes(32)
+        forged.signing.sign_outgoing = True
+        forged.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        k = 0
+        while not self.stop_flag.wait(0.04):
+            mav = plain if k % 2 == 0 else forged
+            k += 1
+            for i, port in enumerate(self.vehicle_ports):
+                for msg in (m2.MAVLink_command_long_message(i + 1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0),  # LAND
+                            m2.MAVLink_set_position_target_local_ned_message(0, i + 1, 1, 8, 1479, 0, 0, 0,
+                                                                             5.0, 0, 0, 0, 0, 0, 0, 0)):
+                    s.sendto(msg.pack(mav), ("127.0.0.1", port))
+                    self.sent += 1
+            if self.joystick_port is not None:
+                s.sendto(m2.MAVLink_manual_control_message(1, 1000, 0, 500, 0, 0).pack(mav),
+                         ("127.0.0.1", self.joystick_port))
+                self.sent += 1
+        s.close()
+
+
+def _events_t(text: str, needle: str) -> float | None:
+    """Mission time (s) of the first events.log line containing ``needle``."""
+    for line in text.splitlines():
+        if needle in line:
+            m = re.search(r" t=([+-][0-9.]+)s ", line)
+            if m:
+                return float(m.group(1))
+    return None
+
+
+def _last_setpoint_vehicle_s(tlog: Path) -> float | None:
+    from pymavlink import mavutil
+
+    mlog = mavutil.mavlink_connection(str(tlog))
+    last = None
+    while (m := mlog.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        last = m.time_boot_ms / 1000.0
+    return last
+
+
+def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed: int = 1,
+             timeout_s: float = 150.0) -> Result:
+    """Fly one case in ``work`` (created) on UDP ports base_port..base_port+9; returns the figures."""
+    from formation.config import load_scenario
+    from formation.metrics import load_trajectory, summarize
+
+    work.mkdir(parents=True, exist_ok=True)
+    sc_path = write_scenario(work / "scenario.yaml", case.faults)
+    sc = load_scenario(sc_path)
+    res = Result(case.name)
+    key_args: list[str] = []
+    key_file = work / "signing.key"
+    if case.signed:
+        from formation.keygen import write_key
+
+        write_key(str(key_file), force=True)
+        key_args = ["--key", str(key_file)]
+    sim_cmd = [FORMATION, "sim", "--count", "5", "--world", str(sc_path), "--speedup", str(speedup),
+               "--base-port", str(base_port), "--seed", str(seed), "--log", str(work / "T"), *case.sim_args, *key_args]
+    joy_port = base_port + 9
+    ports = [base_port + k for k in range(5)]
+
+    def gcs_cmd(out: str) -> list[str]:
+        cmd = [FORMATION, "gcs", str(sc_path), "--out", str(work / out), "--joystick", f"udpin:127.0.0.1:{joy_port}"]
+        for p in ports:
+            cmd += ["--vehicle", f"udpout:127.0.0.1:{p}"]
+        return cmd + key_args
+
+    sim_out = open(work / "sim.out", "w")  # noqa: SIM115 - closed below
+    sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
+    intruder = Intruder(ports, joy_port) if case.signed else None
+    gcs_procs: list[subprocess.Popen] = []
+    try:
+        _wait_text(work / "sim.out", "Ctrl-C to stop", 60.0, sim)
+        gcs_out = open(work / "gcs.out", "w")  # noqa: SIM115
+        gcs = subprocess.Popen(gcs_cmd("G"), stdout=gcs_out, stderr=subprocess.STDOUT)
+        gcs_procs.append(gcs)
+        if intruder is not None:
+            intruder.start()
+        if case.kill_gcs:
+            _wait_text(work / "G" / "events.log", "waypoint 1/3 reached", timeout_s, gcs)
+            os.kill(gcs.pid, signal.SIGKILL)
+            gcs.wait(10)
+            res.details["killed_at_wall"] = time.time()
+            time.sleep(1.0)  # the vehicles are on their own: GUID_TIMEOUT stops them
+            gcs2_out = open(work / "gcs2.out", "w")  # noqa: SIM115
+            gcs = subprocess.Popen(gcs_cmd("G2"), stdout=gcs2_out, stderr=subprocess.STDOUT)
+            gcs_procs.append(gcs)
+        try:
+            res.gcs_code = gcs.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            res.gcs_code = None
+        time.sleep(max(1.0, 2 * GUID_TIMEOUT_S / speedup))  # let a lost vehicle's own timeout act
+    finally:
+        if intruder is not None:
+            intruder.stop_flag.set()
+        for p in gcs_procs:
+            _stop(p)
+        _stop(sim)
+        sim_out.close()
+    # -- figures from the truth ------------------------------------------------------------------
+    g_dir = work / "G"
+    summary = json.loads((g_dir / "summary.json").read_text()) if (g_dir / "summary.json").exists() else {}
+    events_log = (g_dir / "events.log").read_text() if (g_dir / "events.log").exists() else ""
+    res.exit_reason = summary.get("exit_reason", "")
+    res.rejected_gcs = int(summary.get("rejected", {}).get("total", 0))
+    if case.kill_gcs and (work / "G2" / "summary.json").exists():
+        s2 = json.loads((work / "G2" / "summary.json").read_text())
+        res.details["second"] = {"exit_reason": s2.get("exit_reason"), "reattached": s2.get("reattached")}
+        res.rejected_gcs += int(s2.get("rejected", {}).get("total", 0))
+        res.exit_reason = s2.get("exit_reason", "")
+    events = [json.loads(line) for line in (work / "T" / "events.jsonl").read_text().splitlines() if line]
+    res.contacts = sum(e["kind"] in ("contact", "ground_impact") for e in events)
+    for e in events:
+        if e["kind"] == "link_stats":
+            res.rejected_sim += sum(int(v) for v in e.get("detail", {}).get("rejected", {}).values())
+    res.details["sim_events"] = {k: sum(e["kind"] == k for e in events)
+                                 for k in sorted({e["kind"] for e in events})}
+    res.details["setpoint_timeout_ids"] = sorted({e["id"] for e in events if e["kind"] == "setpoint_timeout"})
+    res.details["disarmed_ids"] = sorted({e["id"] for e in events if e["kind"] == "disarmed"})
+    traj = load_trajectory(work / "T" / "trajectory.csv", 5)
+    res.details["traj"] = traj
+    p = traj.positions_m
+    a, b = np.triu_indices(5, 1)
+    res.min_pair_distance_m = float(np.linalg.norm(p[:, a] - p[:, b], axis=-1).min())
+    te = summary.get("t_engage_vehicle_s")
+    res.details["engaged"] = te is not None or "-> engaged" in events_log
+    res.details["gcs_summary_note"] = summary.get("note", "")
+    abort_t = _events_t(events_log, "abort (")
+    m = re.search(r"abort \([A-Z]+\): (.*)", events_log)
+    res.abort_reason = m.group(1) if m else ""
+    if case.kill_gcs:  # the killed ground station wrote no summary: its tlog tells when it stopped
+        res.details["last_setpoint_s"] = _last_setpoint_vehicle_s(g_dir / "telemetry.tlog")
+    if te is not None:
+        tl = summary.get("t_land_s")
+        end = abort_t if abort_t is not None else tl
+        try:
+            truth = summarize(traj, sc, t_engage_s=te, t_end_s=None if end is None else te + end, source="truth")
+            res.max_bound_ratio = truth["max_bound_ratio"]
+            full = summarize(traj, sc, t_engage_s=te, t_end_s=None if tl is None else te + tl, source="truth")
+            res.completed = bool(full["mission_complete"])
+            res.min_altitude_m = full["min_altitude_m"]
+            res.details["truth"] = full
+        except ValueError as exc:
+            res.details["truth_error"] = str(exc)
+        if case.faults and abort_t is not None:
+            res.reaction_s = te + abort_t - case.faults[0]["t_s"]
+    if case.signed:
+        blobs = [key_file.read_bytes(), key_file.read_bytes().hex().encode()]
+        leaks = [str(f) for f in list(g_dir.rglob("*")) + list((work / "T").rglob("*"))
+                 + [work / "gcs.out", work / "sim.out"] if f.is_file() and any(x in f.read_bytes() for x in blobs)]
+        res.details["key_leaks"] = leaks
+        res.details["intruder_sent"] = intruder.sent if intruder is not None else 0
+    return res
+
+
+def _category(reason: str) -> str:
+    return re.sub(r"[0-9]+(\.[0-9]+)?", "#", reason.split(" (")[0])[:48]
+
+
+def format_table(rows: list[tuple[str, list[Result]]]) -> str:
+    """fault, runs, engaged, missions completed, bound breaches, contacts, packets rejected (ground
+    station + simulator), worst truth bound ratio, mean time from the fault to the hold, outcomes."""
+    head = (f"{'fault':<16} {'runs':>4} {'engaged':>7} {'completed':>9} {'breaches':>8} {'contacts':>8} "
+            f"{'rejected':>13} {'max ratio':>9} {'hold after':>10}  outcome (# = a number)")
+    lines = [head, "-" * len(head)]
+    for name, rs in rows:
+        ratios = [r.max_bound_ratio for r in rs if np.isfinite(r.max_bound_ratio)]
+        reacts = [r.reaction_s for r in rs if r.reaction_s is not None]
+        outcome = "; ".join(sorted({_category(r.abort_reason or r.exit_reason) for r in rs}))
+        rej = f"{sum(r.rejected_gcs for r in rs)}+{sum(r.rejected_sim for r in rs)}"
+        lines.append(f"{name:<16} {len(rs):>4} {sum(bool(r.details.get('engaged')) for r in rs):>7} "
+                     f"{sum(r.completed for r in rs):>9} "
+                     f"{sum(r.max_bound_ratio >= 1.0 for r in rs):>8} {sum(r.contacts > 0 for r in rs):>8} "
+                     f"{rej:>13} {(f'{max(ratios):.3f}') if ratios else '-':>9} "
+                     f"{(f'{np.mean(reacts):.2f} s') if reacts else '-':>10}  {outcome}")
+    lines.append("rejected = ground station + simulator packets refused; max ratio = truth max_bound_ratio over the "
+                 "engaged window up to the first safety action (- = never engaged)")
+    return "\n".join(lines)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cases", default=",".join(CASES), help=f"comma-separated subset of {', '.join(CASES)}")
+    p.add_argument("--runs", type=int, default=3, help="runs per case (seeds 1..N)")
+    p.add_argument("--speedup", type=float, default=8.0, help="simulator speed-up")
+    p.add_argument("--base-port", type=int, default=37000, help="UDP ports base..base+9 (one case at a time)")
+    p.add_argument("--out", default=None, metavar="DIR", help="keep every run's directory here")
+    p.add_argument("--json", default=None, metavar="FILE", help="also write the figures as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    names = [n.strip() for n in args.cases.split(",") if n.strip()]
+    bad = [n for n in names if n not in CASES]
+    if bad:
+        print(f"formation bench faults: unknown case(s) {bad}; choose from {list(CASES)}", file=sys.stderr)
+        return 2
+    root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench-faults-"))
+    rows: list[tuple[str, list[Result]]] = []
+    for name in names:
+        rs = []
+        for k in range(args.runs):
+            r = run_case(CASES[name], root / f"{name}-{k + 1}", args.base_port, args.speedup, seed=k + 1)
+            print(f"{name} run {k + 1}: gcs exit {r.gcs_code}, completed {r.completed}, max ratio "
+                  f"{r.max_bound_ratio:.3f}, contacts {r.contacts}, rejected {r.rejected_gcs}+{r.rejected_sim}, "
+                  f"{r.abort_reason or r.exit_reason}", file=sys.stderr, flush=True)
+            rs.append(r)
+        rows.append((name, rs))
+    print(format_table(rows))
+    if args.json:
+        Path(args.json).write_text(json.dumps({n: [{k: v for k, v in r.__dict__.items() if k != "details"}
+                                                   for r in rs] for n, rs in rows}, indent=1, default=str))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="formation bench faults")
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
