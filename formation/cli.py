@@ -19,7 +19,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "netem": ("sim.netem", "UDP relay that impairs a link (loss, outages, delay, jitter, duplicates, reordering)"),
     "report": ("formation.report", "draw the plots of a run directory"),
     "demo": ("formation.demo", "fly the paper's mission with simulated vehicles, the ground station and the joystick"),
-    "bench": ("formation.bench", "benchmarks against the tools users would pick instead"),
+    "bench": ("formation.bench", "benchmarks against the tools users would pick instead ('bench faults': fault runs)"),
+    "keygen": ("formation.keygen", "create a MAVLink 2 signing key file (32 bytes, mode 0600)"),
     "joystick": ("formation.joystick", "send MANUAL_CONTROL from a gamepad, the keyboard or a script"),
 }
 
@@ -36,8 +37,23 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+# two-word commands that live in their own module: `formation bench faults ...`
+NESTED: dict[tuple[str, str], tuple[str, str]] = {
+    ("bench", "faults"): ("formation.bench_faults", "short fault scenarios: missions, bound breaches, contacts"),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if len(argv) >= 2 and (argv[0], argv[1]) in NESTED:
+        module_name, help_text = NESTED[(argv[0], argv[1])]
+        p = argparse.ArgumentParser(prog=f"formation {argv[0]} {argv[1]}", description=help_text)
+        module = importlib.import_module(module_name)
+        module.add_arguments(p)
+        try:
+            return int(module.run(p.parse_args(argv[2:])) or 0)
+        except KeyboardInterrupt:
+            return 130
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in SUBCOMMANDS else None)
     args = parser.parse_args(argv)

@@ -74,3 +74,12 @@ def test_unreadable_and_invalid_yaml(tmp_path: Path) -> None:
 def test_config_objects_are_frozen(scenario1) -> None:
     with pytest.raises(AttributeError):
         scenario1.navigation.k = 3  # type: ignore[misc]
+
+
+def test_nested_bench_faults_command_is_routed(capsys) -> None:
+    from formation.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["bench", "faults", "--help"])
+    assert info.value.code == 0
+    assert "formation bench faults" in capsys.readouterr().out
