@@ -133,6 +133,12 @@ class Safety:
     min_pair_distance_m: float
     stale_telemetry_s: float
     geofence_margin_m: float
+    max_tilt_deg: float  # a vehicle tilted beyond this has lost control (motor failure?)
+    tracking_error_xy_m_s: float  # horizontal velocity error that counts as "not following its command"
+    tracking_error_z_m_s: float  # vertical velocity error that counts as "not following its command"
+    max_yaw_rate_rad_s: float  # turning faster while commanded yaw rate 0 counts as "not following"
+    tracking_time_s: float  # how long a vehicle may be off its command before it counts as lost
+    max_link_loss: float  # fraction of a vehicle's recent packets missing before its link counts as degraded
 
 
 @dataclass(frozen=True)
@@ -466,13 +472,24 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
 
     sf = r.section(top.get("safety"), "safety",
                    {"warn_bound_ratio", "hold_bound_ratio", "land_bound_ratio", "min_pair_distance_m",
-                    "stale_telemetry_s", "geofence_margin_m"}, set())
+                    "stale_telemetry_s", "geofence_margin_m", "max_tilt_deg", "tracking_error_xy_m_s",
+                    "tracking_error_z_m_s", "max_yaw_rate_rad_s", "tracking_time_s", "max_link_loss"}, set())
     safety = Safety(r.number(sf, "warn_bound_ratio", "safety", default=0.8, positive=True),
                     r.number(sf, "hold_bound_ratio", "safety", default=0.9, positive=True),
                     r.number(sf, "land_bound_ratio", "safety", default=0.97, positive=True),
                     r.number(sf, "min_pair_distance_m", "safety", default=formation.d_low_m, nonneg=True),
                     r.number(sf, "stale_telemetry_s", "safety", default=1.0, positive=True),
-                    r.number(sf, "geofence_margin_m", "safety", default=0.0, nonneg=True))
+                    r.number(sf, "geofence_margin_m", "safety", default=0.0, nonneg=True),
+                    r.number(sf, "max_tilt_deg", "safety", default=45.0, positive=True),
+                    r.number(sf, "tracking_error_xy_m_s", "safety", default=2.0, positive=True),
+                    r.number(sf, "tracking_error_z_m_s", "safety", default=1.0, positive=True),
+                    r.number(sf, "max_yaw_rate_rad_s", "safety", default=0.5, positive=True),
+                    r.number(sf, "tracking_time_s", "safety", default=1.0, positive=True),
+                    r.number(sf, "max_link_loss", "safety", default=0.2, positive=True))
+    if not safety.max_tilt_deg < 90:
+        raise r.fail("safety.max_tilt_deg", f"must be < 90, got {safety.max_tilt_deg}")
+    if not safety.max_link_loss < 1:
+        raise r.fail("safety.max_link_loss", f"must be a fraction < 1, got {safety.max_link_loss}")
     if not safety.warn_bound_ratio <= safety.hold_bound_ratio <= safety.land_bound_ratio:
         raise r.fail("safety", "needs warn_bound_ratio <= hold_bound_ratio <= land_bound_ratio")
 

@@ -624,7 +624,6 @@ class Mission:
 
     def _tracking(self, t: float) -> list[tuple[float, str]]:
         """Per vehicle: vehicle seconds it has been unable to follow its velocity command, and how."""
-        from gcs.supervisor import MAX_YAW_RATE_RAD_S, TRACK_ERR_XY_M_S, TRACK_ERR_Z_M_S
         hist = getattr(self, "_cmd_hist", None)
         if not hist or hist[-1][0] - hist[0][0] < 0.5 * self.TRACK_WINDOW_S:
             return [(0.0, "")] * len(self.vehicles)
@@ -635,7 +634,8 @@ class Mission:
             exy = float(np.min(np.linalg.norm(err[:, :2], axis=1)))
             ez = float(np.min(np.abs(err[:, 2])))
             spin = abs(v.yaw_rate_rad_s)
-            if exy > TRACK_ERR_XY_M_S or ez > TRACK_ERR_Z_M_S or spin > MAX_YAW_RATE_RAD_S:
+            sf = self.scenario.safety
+            if exy > sf.tracking_error_xy_m_s or ez > sf.tracking_error_z_m_s or spin > sf.max_yaw_rate_rad_s:
                 self._off_since[k] = self._off_since[k] if self._off_since[k] is not None else t
                 self._off_what[k] = (f"velocity error {exy:.1f} m/s horizontal, {ez:.1f} m/s vertical, "
                                      f"yaw rate {spin:.2f} rad/s for a command of 0")
@@ -659,9 +659,9 @@ class Mission:
         pf = np.where(np.isfinite(p), p, 0.0) if not np.all(np.isfinite(p)) else p
         d = self.supervisor.check(pf, health, ratio, worst, check_modes=self.check_modes)
         if d.level >= Level.HOLD:
-            from gcs.supervisor import MAX_TILT_RAD, TRACK_TIME_S
-            self.faulty |= {k for k, h in enumerate(health) if h.tilt_rad > MAX_TILT_RAD
-                            or h.not_following_s >= TRACK_TIME_S}
+            sf = self.scenario.safety
+            self.faulty |= {k for k, h in enumerate(health) if h.tilt_rad > np.radians(sf.max_tilt_deg)
+                            or h.not_following_s >= sf.tracking_time_s}
         if d.level == Level.WARN:
             for r in d.reasons:
                 self.event(f"warning: {r}")

@@ -10,16 +10,14 @@ Checked every control tick (thresholds from ``scenario.safety``):
   seconds) is *silent* and one older than ``stale_telemetry_s`` is *lost*: either way hold all, then
   land (with the default 1 s, the others hold within 0.5 s + one control tick of the last position);
 - a vehicle that has left GUIDED/OFFBOARD (a pilot took over, a failsafe fired): lost; hold, land;
-- a vehicle that cannot fly (motor loss, loss of control): tilted beyond ``MAX_TILT_RAD`` (45 deg,
-  more than any velocity controller commands), or not following its command for ``TRACK_TIME_S``
-  vehicle seconds: horizontal velocity error > ``TRACK_ERR_XY_M_S``, vertical > ``TRACK_ERR_Z_M_S``
-  (against every command of the last second), or turning faster than ``MAX_YAW_RATE_RAD_S`` while
-  commanded a yaw rate of 0 (a weak rotor leaves a yaw torque the others cannot cancel: the vehicle
-  spins): lost; hold all, then land;
-- a degraded downlink: more than ``MAX_LINK_LOSS`` of a vehicle's packets missing (MAVLink sequence
+- a vehicle that cannot fly (motor loss, loss of control): tilted beyond ``max_tilt_deg`` (45 deg,
+  more than any velocity controller commands), or not following its command for ``tracking_time_s``
+  vehicle seconds: horizontal velocity error > ``tracking_error_xy_m_s``, vertical >
+  ``tracking_error_z_m_s`` (against every command of the last second), or turning faster than
+  ``max_yaw_rate_rad_s`` while commanded a yaw rate of 0 (a weak rotor leaves a yaw torque the others
+  cannot cancel: the vehicle spins): lost; hold all, then land;
+- a degraded downlink: more than ``max_link_loss`` of a vehicle's packets missing (MAVLink sequence
   numbers over the last 200 arrivals): hold all, then land, before late positions can break a bound.
-
-These constants are not in ``scenario.safety`` (yet); they are the module's defaults.
 
 The supervisor only decides; the mission acts and logs. Warnings are reported once per crossing.
 """
@@ -63,13 +61,6 @@ class VehicleHealth:
     link_loss: float = 0.0  # fraction of its recent packets missing
 
 
-MAX_TILT_RAD = 0.785  # 45 deg
-TRACK_ERR_XY_M_S = 2.0
-TRACK_ERR_Z_M_S = 1.0
-MAX_YAW_RATE_RAD_S = 0.5  # about 29 deg/s; the ground station always commands yaw rate 0
-TRACK_TIME_S = 1.0
-MAX_LINK_LOSS = 0.2
-
 LATE_POSITION_S = 0.25  # a position this old (vehicle seconds) is named in every reason: likely the cause
 
 
@@ -91,15 +82,15 @@ class Supervisor:
             elif h.position_age_s > s.stale_telemetry_s / 2:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: no position for {h.position_age_s:.2f} s "
                                        f"(> stale_telemetry_s/2 = {s.stale_telemetry_s / 2:g})")
-            if h.tilt_rad > MAX_TILT_RAD:
+            if h.tilt_rad > np.radians(s.max_tilt_deg):
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: tilted {np.degrees(h.tilt_rad):.0f} deg "
-                                       f"(> {np.degrees(MAX_TILT_RAD):.0f}: loss of control, motor failure?)")
-            if h.not_following_s >= TRACK_TIME_S:
+                                       f"(> {s.max_tilt_deg:g}: loss of control, motor failure?)")
+            if h.not_following_s >= s.tracking_time_s:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: not following its velocity command for "
                                        f"{h.not_following_s:.1f} s ({h.tracking_error}; motor failure?)")
-            if h.link_loss > MAX_LINK_LOSS:
+            if h.link_loss > s.max_link_loss:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} link degraded: {100 * h.link_loss:.0f} % of its "
-                                       f"packets lost (> {100 * MAX_LINK_LOSS:.0f} %)")
+                                       f"packets lost (> {100 * s.max_link_loss:.0f} %)")
             if check_modes and not h.in_offboard:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: left the offboard mode (now {h.mode_name})")
         p = np.asarray(positions_enu, dtype=float)

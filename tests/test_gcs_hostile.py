@@ -231,10 +231,12 @@ def test_exposed_joystick_port_needs_the_flag(tmp_path, capsys):
 def test_supervisor_calls_silent_spinning_tilted_and_badly_linked_vehicles_lost():
     from types import SimpleNamespace
 
+    from formation.config import Safety
     from gcs.supervisor import Level, Supervisor, VehicleHealth
 
-    safety = SimpleNamespace(warn_bound_ratio=0.8, hold_bound_ratio=0.9, land_bound_ratio=0.97,
-                             min_pair_distance_m=0.5, stale_telemetry_s=1.0, geofence_margin_m=1.0)
+    safety = Safety(warn_bound_ratio=0.8, hold_bound_ratio=0.9, land_bound_ratio=0.97, min_pair_distance_m=0.5,
+                    stale_telemetry_s=1.0, geofence_margin_m=1.0, max_tilt_deg=45.0, tracking_error_xy_m_s=2.0,
+                    tracking_error_z_m_s=1.0, max_yaw_rate_rad_s=0.5, tracking_time_s=1.0, max_link_loss=0.2)
     s = Supervisor(safety, SimpleNamespace(center_m=(0.0, 0.0, 10.0), radius_m=20.0, floor_z_m=0.0))
     p = np.array([[0.0, 0, 10], [2.0, 0, 10], [0, 2.0, 10]])
 
@@ -303,3 +305,23 @@ def test_joystick_binding_is_logged_and_exposure_warns_without_signing(tmp_path,
     code, log = events_of(tmp_path / "b", "--joystick", "udpin:127.0.0.1:36052", "--joystick-expose")
     assert code == 3 and "EXPOSED beyond loopback" in log
     assert "warning: the joystick port is exposed and signing is off" in log
+
+
+def test_supervisor_thresholds_come_from_the_scenario():
+    import dataclasses
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from formation.config import load_scenario
+    from gcs.supervisor import Level, Supervisor, VehicleHealth
+
+    base = load_scenario(Path(__file__).resolve().parents[1] / "configs" / "scenario1.yaml").safety
+    ws = SimpleNamespace(center_m=(0.0, 0.0, 10.0), radius_m=20.0, floor_z_m=0.0)
+    p = np.array([[0.0, 0, 10], [2.0, 0, 10]])
+    lossy = [VehicleHealth(1, 0.05, True, "GUIDED", link_loss=0.3), VehicleHealth(2, 0.05, True, "GUIDED")]
+    tilted = [VehicleHealth(1, 0.05, True, "GUIDED", tilt_rad=np.radians(50)), VehicleHealth(2, 0.05, True, "GUIDED")]
+    assert Supervisor(base, ws).check(p, lossy).level == Level.HOLD  # default max_link_loss 0.2
+    assert Supervisor(base, ws).check(p, tilted).level == Level.HOLD  # default max_tilt_deg 45
+    loose = dataclasses.replace(base, max_link_loss=0.5, max_tilt_deg=60.0)
+    assert Supervisor(loose, ws).check(p, lossy).level == Level.OK
+    assert Supervisor(loose, ws).check(p, tilted).level == Level.OK

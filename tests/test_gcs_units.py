@@ -413,8 +413,11 @@ def test_human_input_deadband_frames_and_speed_limit():
 # -- supervisor ---------------------------------------------------------------------------------
 
 def make_supervisor():
-    safety = SimpleNamespace(warn_bound_ratio=0.8, hold_bound_ratio=0.9, land_bound_ratio=0.97,
-                             min_pair_distance_m=0.5, stale_telemetry_s=1.0, geofence_margin_m=1.0)
+    from formation.config import Safety
+
+    safety = Safety(warn_bound_ratio=0.8, hold_bound_ratio=0.9, land_bound_ratio=0.97, min_pair_distance_m=0.5,
+                    stale_telemetry_s=1.0, geofence_margin_m=1.0, max_tilt_deg=45.0, tracking_error_xy_m_s=2.0,
+                    tracking_error_z_m_s=1.0, max_yaw_rate_rad_s=0.5, tracking_time_s=1.0, max_link_loss=0.2)
     ws = SimpleNamespace(center_m=(0.0, 0.0, 10.0), radius_m=20.0, floor_z_m=0.0)
     return Supervisor(safety, ws)
 
