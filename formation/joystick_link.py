@@ -50,23 +50,14 @@ def parse_to_url(url: str) -> Destination:
 
 
 def load_key(path: str | Path) -> bytes:
-    """A signing key file: exactly 32 raw bytes, or 64 hex digits. Errors never show the content."""
-    p = Path(path)
+    """A signing key file: exactly 32 raw bytes, or 64 hex digits (the ground station's reader: one format)."""
+    from gcs.links import LinkError as GcsLinkError
+    from gcs.links import load_signing_key
+
     try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise LinkError(f"--key {p}: cannot read file: {exc.strerror or exc}") from exc
-    if len(data) == 32:
-        key = data
-    else:
-        try:
-            text = data.decode("ascii").strip()
-            key = bytes.fromhex(text) if len(text) == 64 else b""
-        except (UnicodeDecodeError, ValueError):
-            key = b""
-        if len(key) != 32:
-            raise LinkError(f"--key {p}: must hold exactly 32 bytes (or 64 hex digits); it has {len(data)} bytes")
-    return key
+        return load_signing_key(str(path))
+    except GcsLinkError as exc:
+        raise LinkError(str(exc)) from exc
 
 
 def key_file_is_private(path: str | Path) -> bool:
