@@ -4,6 +4,7 @@ over loopback UDP; every figure of the ground-control issue asserted from the si
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +20,24 @@ SPEEDUP = 5.0
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> dict:
-    out = {}
+    out: dict = {}
+    errors: list[BaseException] = []
+
+    def slow_run() -> None:
+        # scenario 1 at speed-up 1 flies in real time (~100 s) and needs little CPU: it runs beside the others
+        try:
+            out["scenario1@1"] = run_demo(ROOT / "configs" / "scenario1.yaml", tmp_path_factory.mktemp("x1"),
+                                          speedup=1.0, base_port=33400, joystick_port=33500, progress=False)
+        except BaseException as exc:  # re-raised in the test that needs it
+            errors.append(exc)
+
+    slow = threading.Thread(target=slow_run, daemon=True)
+    slow.start()
     for name, port in [("scenario1", 33000), ("scenario2", 33200)]:
         d = tmp_path_factory.mktemp(name)
         out[name] = run_demo(ROOT / "configs" / f"{name}.yaml", d, speedup=SPEEDUP, base_port=port,
                              joystick_port=port + 100, progress=False)
+    out["_slow"] = (slow, errors)
     return out
 
 
@@ -56,10 +70,14 @@ def test_scenario2_route_differs_from_scenario1(demos) -> None:
     assert demos["scenario2"].summary["human_input_s"] > 10
 
 
-def test_waypoint_times_match_at_speedup_1(demos, tmp_path: Path) -> None:
+def test_waypoint_times_match_at_speedup_1(demos) -> None:
     """Issue 4: paced by the vehicles' clock, the flight at --speedup 1 matches the one at 5 within 5 %."""
-    slow = run_demo(ROOT / "configs" / "scenario1.yaml", tmp_path / "x1", speedup=1.0, base_port=33400,
-                    joystick_port=33500, progress=False)
+    thread, errors = demos["_slow"]
+    thread.join(timeout=400)
+    assert not thread.is_alive(), "the speed-up 1 flight did not finish"
+    if errors:
+        raise errors[0]
+    slow = demos["scenario1@1"]
     assert slow.summary["mission_complete"] and slow.contacts == []
     fast = demos["scenario1"].summary["waypoints_reached_s"]
     for t1, t5 in zip(slow.summary["waypoints_reached_s"], fast, strict=True):
