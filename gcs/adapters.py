@@ -32,6 +32,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 ARM_FORCE_MAGIC = 21196
 
+MIN_ACK_WAIT_S = 0.2  # wall seconds an attempt waits for its COMMAND_ACK at any speed-up
 MASK_VELOCITY_YAW_RATE = 1479  # 0x05C7: ignore position, acceleration and yaw; use velocity + yaw rate
 MAV_FRAME_BODY_NED = 8
 MAV_FRAME_BODY_OFFSET_NED = 9
@@ -87,10 +88,11 @@ class Autopilot:
 
     def _timeout(self, v: VehicleState) -> float:
         """The ACK timeout (gcs.command_timeout_s) in the vehicle's clock: a simulator at --speedup K
-        auto-disarms K times sooner after an unanswered arm, so each attempt waits K times less wall time
-        (at least 50 ms)."""
+        auto-disarms K times sooner after an unanswered arm, so each attempt waits K times less wall time,
+        but at least MIN_ACK_WAIT_S: the network and the vehicle's processing take wall time, not sim time
+        (50 ms was too short on a loaded 2-core machine at speed-up 8: every attempt timed out)."""
         rate = v.clock.rate if v.clock.valid else 1.0
-        return max(self.commander.timeout_s / max(rate, 1.0), 0.05)
+        return max(self.commander.timeout_s / max(rate, 1.0), MIN_ACK_WAIT_S)
 
     # -- modes --------------------------------------------------------------------------------
     def mode_name(self, v: VehicleState) -> str:

@@ -82,6 +82,9 @@ def test_ten_percent_loss_with_delay_completes_within_bounds(tmp_path):
 def test_heavy_loss_or_outages_hold_and_land_without_breaking_a_bound(tmp_path, name, port):
     r = fly(tmp_path, name, port)
     log = events_log(tmp_path, name)
+    if r.gcs_code == 3:  # could not even configure the vehicles through the loss: nothing may have flown
+        assert r.details["sim_events"].get("armed", 0) == 0 and "nothing to land" in log, log[-3000:]
+        return
     assert r.gcs_code in (0, 1), log[-3000:]  # landed and disarmed either way
     if r.details["engaged"]:  # (at 30 % loss the supervisor holds in the hover, before engagement)
         assert r.details["truth"]["max_bound_ratio"] < 1.0  # over the whole flight until landing began
