@@ -66,7 +66,7 @@ human:
   # u(t) in the mission frame (ENU, m/s): each segment holds a constant velocity
   profile:
     - {t_s: 1.0, duration_s: 9.0, velocity_m_s: [0.0, -1.5, 0.0]}
-    - {t_s: 28.0, duration_s: 10.0, velocity_m_s: [-1.5, 0.0, 0.0]}
+    - {t_s: 32.0, duration_s: 10.0, velocity_m_s: [-1.5, 0.0, 0.0]}
 simulation:
   rate_hz: 100
   max_duration_s: 240
