@@ -21,8 +21,10 @@ from control.navigation import SphereWorld, leader_velocity
 from control.ppc import Bounds, ppc_velocity_dense
 
 
-def _spec(n: int) -> tuple[ControlSpec, np.ndarray]:
+def benchmark_spec(n: int, lift_m: float = 0.0) -> tuple[ControlSpec, np.ndarray]:
+    """A control spec over a Henneberg graph of n vehicles (raised by lift_m) and slightly perturbed positions."""
     p, e = henneberg_formation(n)
+    p = p + np.array([0.0, 0.0, lift_m])
     d = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
     centre = p.mean(axis=0)
     radius = float(np.linalg.norm(p - centre, axis=1).max())
@@ -52,7 +54,7 @@ def _time(fn, repeats: int, min_s: float) -> list[float]:
 
 
 def _measure(n: int, quick: bool, repeats: int, min_s: float, memory: bool) -> dict:
-    spec, p = _spec(n)
+    spec, p = benchmark_spec(n)
     ctrl = FormationController(spec)
     ctrl.engage(0.0)
     u = np.array([0.3, 0.0, 0.0])

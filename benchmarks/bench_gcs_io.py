@@ -114,24 +114,11 @@ def _formation(n: int) -> np.ndarray:
 
 
 def _controller(n: int):
-    """FormationController over a Henneberg graph of n vehicles (as in bench_control)."""
-    from control.graphs import henneberg_formation
-    from control.law import ControlSpec, FormationController
-    from control.navigation import SphereWorld
-    from control.ppc import Bounds
+    """FormationController over a Henneberg graph of n vehicles, the spec of bench_control."""
+    from benchmarks.bench_control import benchmark_spec
+    from control.law import FormationController
 
-    p, e = henneberg_formation(n)
-    p = p + np.array([0.0, 0.0, 20.0])
-    d = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
-    centre = p.mean(axis=0)
-    radius = float(np.linalg.norm(p - centre, axis=1).max())
-    world = SphereWorld.inflated(centre, 10 * radius + 100, [centre + [radius + 50, 0, 0]], [5.0],
-                                 floor_z=centre[2] - 10 * radius - 50, r_c=radius + 1)
-    spec = ControlSpec(n=n, edge_i=e[:, 0], edge_j=e[:, 1],
-                       bounds=Bounds(d_star=d, d_low=0.5, d_up=float(d.max()) + 1.5, rho_inf=0.3, lam=0.2),
-                       k_e=0.2, feedforward="all", world=world, k=8.0, k_nf=0.75, normalize=True, max_speed=2.0,
-                       vehicle_max_speed=3.0, slow_radius=3.0, max_accel=1.0,
-                       waypoints=np.array([centre + [0, 40.0, 0]]), waypoint_tolerance=1.0, human_band=(0.5, 2.5))
+    spec, _ = benchmark_spec(n, lift_m=20.0)
     ctrl = FormationController(spec)
     ctrl.engage(BOOT_MS / 1000.0)
     return ctrl
