@@ -129,6 +129,7 @@ def _vehicles(n: int, slot: int, hz: float, seconds: float, conn) -> None:
     """Send telemetry for ``WARMUP_S + seconds``; report counts and setpoint latencies over ``conn``."""
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
+    from gcs.codec import encode
     from gcs.vehicle import TangentPlane
 
     _pin(1)
@@ -159,7 +160,7 @@ def _vehicles(n: int, slot: int, hz: float, seconds: float, conn) -> None:
     anc = socket.CMSG_SPACE(16)
 
     def pack(msg, mav) -> bytes:
-        b = msg.pack(mav)
+        b = encode(mav, msg)  # as msg.pack(mav), a third of the cost: the sender keeps up at high rates
         mav.seq = (mav.seq + 1) & 0xFF
         return b
 
@@ -197,22 +198,24 @@ def _vehicles(n: int, slot: int, hz: float, seconds: float, conn) -> None:
             tb = BOOT_MS + int(k * 1000.0 / hz)
             att.time_boot_ms = tb
             measured = k >= warm_frames
-            ts = first = time.time()
-            for i in range(n):
+            bufs, counts = [], []
+            for i in range(n):  # the whole frame first, then one burst of datagrams, as a simulator sends
                 mav = mavs[i]
                 g = gpi[i]
                 g.time_boot_ms = tb
                 buf = pack(g, mav) + pack(att, mav)
-                cnt = 2
                 if k % hb_every == 0:
                     buf += pack(hb, mav)
-                    cnt = 3
+                bufs.append(buf)
+                counts.append(2 + (k % hb_every == 0))
+            ts = first = time.time()
+            for i in range(n):
                 ts = time.time()
                 try:
-                    sock.sendto(buf, addrs[i])
+                    sock.sendto(bufs[i], addrs[i])
                 except OSError:
                     continue  # counted as not sent
-                sent[i] += cnt
+                sent[i] += counts[i]
                 if measured:
                     send_t[(i + 1, tb)] = ts
             if measured:
@@ -294,10 +297,10 @@ def _ours(n: int, slot: int, ready, conn, profile: str | None = None) -> None:
 
 async def _ours_main(n: int, slot: int, ready, conn) -> None:
     from control.frames import world_to_heading_frd
-    from gcs.adapters import ArduPilot
+    from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
     from gcs.commands import Commander
     from gcs.station import GroundStation
-    from gcs.vehicle import TangentPlane
+    from gcs.vehicle import TangentPlane, fleet_positions
 
     base = PORT_BLOCK + 250 * slot
     loop = asyncio.get_running_loop()
@@ -311,39 +314,45 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
     dt = 1.0 / LOOP_HZ
 
     def step() -> bool:  # Mission._tick, formation mode
-        p = np.empty((n, 3))
-        for k, v in enumerate(vs):
-            q = v.predicted_position(v.clock.now_s() + dt)
-            p[k] = q if q is not None else np.nan
+        p = fleet_positions(vs, dt)
         yaws = np.array([v.yaw_ned_rad if v.yaw_ned_rad is not None else np.nan for v in vs])
         if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
             return False  # cannot command without every position and heading
         out = ctrl.step(vs[0].clock.now_s(), p, human_u, dt)
-        frd = world_to_heading_frd(out.velocity_enu, yaws)
-        for k, v in enumerate(vs):
-            v.link.send(adapter.velocity_message(v, frd[k], int(round(v.position_t_s * 1000))))
+        frd = world_to_heading_frd(out.velocity_enu, yaws).tolist()
+        for v, row in zip(vs, frd, strict=True):
+            v.link.send_payload(SETPOINT_MSG_ID, adapter.velocity_payload(v, row, int(round(v.position_t_s * 1000))),
+                                v.sysid)
         return True
 
     ticker = _Ticker(n, step)
-    on_vehicle = station._on_vehicle_message
+    on_vehicle, on_fields = station._on_vehicle_message, station._on_vehicle_fields
 
     def on_message(link, msg) -> None:
         on_vehicle(link, msg)
         if vs and msg.get_msgId() == 33:  # GLOBAL_POSITION_INT
             ticker.position(msg.get_srcSystem(), msg.time_boot_ms, loop.call_later)
 
+    def on_values(link, msgid, src, comp, seq, values) -> bool:
+        if not on_fields(link, msgid, src, comp, seq, values):
+            return False
+        if vs and msgid == 33:
+            ticker.position(src, values[0], loop.call_later)
+        return True
+
     for link in station.links:
         link.on_message = on_message
+        link.on_fields = on_values
     ready.set()
     while len(station.by_sysid) < n:  # discovery: every vehicle's heartbeat (the rest of discover())
         if conn.poll():
             break
         await asyncio.sleep(0.01)
     vs.extend(station.by_sysid[s] for s in station.system_ids if s in station.by_sysid)
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    cpu0, sys0, wall0 = time.process_time(), os.times().system, time.perf_counter()
     while not conn.poll():
         await asyncio.sleep(0.02)
-    cpu_s = time.process_time() - cpu0
+    cpu_s, sys_s = time.process_time() - cpu0, os.times().system - sys0
     cpu = cpu_s / (time.perf_counter() - wall0)
     ports = {base + i for i in range(n)}
     drops = _kernel_drops(ports)
@@ -352,7 +361,7 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
         received[v.sysid - 1] = v.link.rx_messages
     station.close()
     conn.send({"received": received, "ticks": ticker.ticks, "partial_ticks": ticker.partial,
-               "step_s": ticker.step_s, "cpu_fraction": cpu, "cpu_s": cpu_s, "kernel_drops": drops,
+               "step_s": ticker.step_s, "cpu_fraction": cpu, "cpu_s": cpu_s, "sys_s": sys_s, "kernel_drops": drops,
                "handler_errors": sum(link.handler_errors for link in station.links)})
 
 
@@ -383,7 +392,7 @@ def _mavutil(n: int, slot: int, ready, conn, profile: str | None = None) -> None
     ticks = partial = 0
     step_s: list[float] = []
     dt = 1.0 / LOOP_HZ
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    cpu0, sys0, wall0 = time.process_time(), os.times().system, time.perf_counter()
 
     def step() -> None:
         out = ctrl.step(int(stamp.max()) / 1000.0, pos, np.zeros(3), dt)
@@ -429,14 +438,14 @@ def _mavutil(n: int, slot: int, ready, conn, profile: str | None = None) -> None
             tick(True)
         if conn.poll():
             running = False
-    cpu_s = time.process_time() - cpu0
+    cpu_s, sys_s = time.process_time() - cpu0, os.times().system - sys0
     cpu = cpu_s / (time.perf_counter() - wall0)
     drops = _kernel_drops({base + i for i in range(n)})
     received = [c.mav.total_packets_received for c in conns]
     for c in conns:
         c.close()
     conn.send({"received": received, "ticks": ticks, "partial_ticks": partial, "step_s": step_s,
-               "cpu_fraction": cpu, "cpu_s": cpu_s, "kernel_drops": drops, "handler_errors": 0})
+               "cpu_fraction": cpu, "cpu_s": cpu_s, "sys_s": sys_s, "kernel_drops": drops, "handler_errors": 0})
 
 
 # -- where the time goes (in-process, no sockets) -------------------------------------------------
@@ -446,11 +455,12 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
     from control.frames import world_to_heading_frd
-    from gcs.adapters import ArduPilot
+    from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
+    from gcs.codec import pack_payload
     from gcs.commands import Commander
     from gcs.links import Link, new_codec, parse_url
     from gcs.station import GroundStation
-    from gcs.vehicle import TangentPlane
+    from gcs.vehicle import TangentPlane, fleet_positions
 
     plane = TangentPlane(*ORIGIN)
     geo = [plane.to_geodetic(p) for p in _formation(n)]
@@ -501,8 +511,8 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
                 c.parse_buffer(d)
 
     station = GroundStation(tuple(range(1, n + 1)), plane, event=lambda s: None)
-    links = [Link(f"udpin:127.0.0.1:{30000 + i}", parse_url(f"udpin:127.0.0.1:{30000 + i}"), 255,
-                  station._on_vehicle_message) for i in range(n)]
+    links = [station.attach_vehicle_link(Link(f"udpin:127.0.0.1:{30000 + i}",
+                                              parse_url(f"udpin:127.0.0.1:{30000 + i}"), 255)) for i in range(n)]
     station.links = links
 
     # the station stamps arrivals with time.monotonic(): make wall time follow the vehicles' time (speed-up 1),
@@ -572,13 +582,13 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     row["tick_controller_ms"] = 1e3 * (time.perf_counter() - t) / reps
     t = time.perf_counter()
     for _ in range(reps):
-        for v in vs:
-            v.predicted_position(v.clock.now_s() + 0.02)
+        fleet_positions(vs, 0.02)
     row["tick_positions_ms"] = 1e3 * (time.perf_counter() - t) / reps
     frd = world_to_heading_frd(out.velocity_enu, yaws)
     t = time.perf_counter()
     for _ in range(reps):
-        bufs = [bytes(adapter.velocity_message(v, frd[k], 1000).pack(links[k].mav)) for k, v in enumerate(vs)]
+        bufs = [pack_payload(links[k].mav, SETPOINT_MSG_ID, adapter.velocity_payload(v, frd[k], 1000))
+                for k, v in enumerate(vs)]
     row["tick_encode_ms"] = 1e3 * (time.perf_counter() - t) / reps
     t = time.perf_counter()
     for _ in range(reps):
@@ -790,7 +800,8 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
             "partial_ticks": g["partial_ticks"],
             "step_ms": 1e3 * float(np.median(g["step_s"])) if g["step_s"] else None,
             "gcs_cpu_fraction": g["cpu_fraction"], "handler_errors": g["handler_errors"],
-            "cpu_us_per_msg": 1e6 * g["cpu_s"] / received if received else None, "cpu_pressure": pressure}
+            "cpu_us_per_msg": 1e6 * g["cpu_s"] / received if received else None,
+            "sys_share": g["sys_s"] / g["cpu_s"] if g["cpu_s"] else None, "cpu_pressure": pressure}
 
 
 def _spread(rows: list[dict], key: str) -> tuple[float | None, float | None, float | None]:

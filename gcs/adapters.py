@@ -14,12 +14,13 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.codec import FAST
 from gcs.commands import Commander, CommandError
 from gcs.vehicle import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4, VehicleState
 
@@ -36,6 +37,8 @@ MIN_ACK_WAIT_S = 0.2  # wall seconds an attempt waits for its COMMAND_ACK at any
 MASK_VELOCITY_YAW_RATE = 1479  # 0x05C7: ignore position, acceleration and yaw; use velocity + yaw rate
 MAV_FRAME_BODY_NED = 8
 MAV_FRAME_BODY_OFFSET_NED = 9
+SETPOINT_MSG_ID = mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
+_SETPOINT = mavlink2.MAVLink_set_position_target_local_ned_message.unpacker  # wire order
 
 EKF_REQUIRED = 1 | 2 | 16 | 512  # attitude, horizontal velocity, absolute position, predicted position
 
@@ -208,10 +211,16 @@ class Autopilot:
         return None
 
     # -- setpoints ----------------------------------------------------------------------------
+    def velocity_payload(self, v: VehicleState, v_frd: Sequence[float], time_boot_ms: int) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED (``SETPOINT_MSG_ID``) as its wire-order payload, for
+        ``link.send_payload``: at 200 vehicles x 50 Hz a message object per setpoint cost 1 ms a tick."""
+        return _SETPOINT.pack(time_boot_ms & 0xFFFFFFFF, 0.0, 0.0, 0.0, v_frd[0], v_frd[1], v_frd[2], 0.0, 0.0, 0.0,
+                              0.0, 0.0, MASK_VELOCITY_YAW_RATE, v.sysid, 1, self.velocity_frame)
+
     def velocity_message(self, v: VehicleState, v_frd: np.ndarray, time_boot_ms: int) -> Any:
-        return mavlink2.MAVLink_set_position_target_local_ned_message(
-            time_boot_ms & 0xFFFFFFFF, v.sysid, 1, self.velocity_frame, MASK_VELOCITY_YAW_RATE,
-            0.0, 0.0, 0.0, float(v_frd[0]), float(v_frd[1]), float(v_frd[2]), 0.0, 0.0, 0.0, 0.0, 0.0)
+        """The same setpoint as a pymavlink message object."""
+        cls = mavlink2.MAVLink_set_position_target_local_ned_message
+        return cls(*FAST[SETPOINT_MSG_ID].field_order(_SETPOINT.unpack(self.velocity_payload(v, v_frd, time_boot_ms))))
 
 
 class ArduPilot(Autopilot):

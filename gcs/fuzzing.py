@@ -139,8 +139,8 @@ class Target:
     def __init__(self, key: bytes | None = None) -> None:
         self.human = HumanInput(SYSTEM_IDS[0], 1.5, "world", 0.5, 0.05)
         self.station = GroundStation(SYSTEM_IDS, PLANE, human=self.human, key=key, event=lambda _s: None)
-        self.vehicle_link = Link("udpin:127.0.0.1:1", parse_url("udpin:127.0.0.1:1"), 255,
-                                 self.station._on_vehicle_message, key=key)
+        self.vehicle_link = self.station.attach_vehicle_link(
+            Link("udpin:127.0.0.1:1", parse_url("udpin:127.0.0.1:1"), 255, None, key=key))
         self.joystick_link = Link("udpin:127.0.0.1:2", parse_url("udpin:127.0.0.1:2"), 255,
                                   self.station._on_joystick_message, key=key, link_id=1)
         self.station.links.append(self.vehicle_link)

@@ -21,14 +21,18 @@ import asyncio
 import hashlib
 import logging
 import os
+import select
 import socket
 import termios
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.codec import decode_datagram, encode, pack_payload, to_message
 
 log = logging.getLogger("gcs.links")
 
@@ -188,6 +192,10 @@ class Link:
         self.address = address
         self.mav = new_codec(src_system, key=key, link_id=link_id)
         self.on_message = on_message
+        # optional: the hot telemetry (message ids in field_ids) as value tuples instead of objects,
+        # on_fields(link, msgid, src_system, src_component, seq, values) -> taken (False: on_message)
+        self.on_fields: Callable[[Link, int, int, int, int, tuple], bool] | None = None
+        self.field_ids: frozenset[int] = frozenset()
         self.tlog = tlog
         self.rx_messages = 0
         self.rx_bytes = 0
@@ -197,6 +205,7 @@ class Link:
         self.handler_errors = 0
         self.rx_unverifiable = 0  # unknown message ids while signing is on (their signature is never checked)
         self.closed = False
+        self._datagrams = address.kind in ("udpin", "udpout")
         self._transport: Any = None
         self._peer: tuple[str, int] | None = None
         self._peer_of: dict[int, tuple[str, int]] = {}  # udpin: where each system id talks from
@@ -210,21 +219,35 @@ class Link:
 
     # -- receive ------------------------------------------------------------------------------
     def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
-        """Decode received bytes and dispatch every complete message (``addr``: UDP source)."""
+        """Decode received bytes and dispatch every complete message (``addr``: UDP source).
+
+        A UDP datagram holds whole frames: unsigned links decode it with :func:`gcs.codec.decode_datagram`
+        (the same pymavlink objects at a third of the cost, and the ids in ``field_ids`` as value tuples
+        for ``on_fields``; a frame cut off at its end is dropped as BAD_DATA, never glued to the next
+        datagram). Byte streams (TCP, serial) and signed links go through pymavlink's parser."""
         self.rx_bytes += len(data)
         try:
-            msgs = self.mav.parse_buffer(data)
+            if self._datagrams and self.mav.signing.secret_key is None:
+                msgs = decode_datagram(self.mav, data, self.field_ids if self.on_fields is not None else frozenset())
+            else:
+                msgs = self.mav.parse_buffer(data)
         except Exception as exc:  # parser state is reset by pymavlink; keep going
             self.rx_bad += 1
             log.warning("%s: cannot parse %d bytes: %s", self.url, len(data), exc)
             return
         if not msgs:
             return
+        signed = self.mav.signing.secret_key is not None
+        on_message = self.on_message
         for msg in msgs:
+            if type(msg) is tuple:  # hot telemetry as values (decode_datagram)
+                if self._take_fields(msg, addr):
+                    continue
+                msg = to_message(msg)  # the handler wants the object after all
             if msg.get_type() == "BAD_DATA":
                 self.rx_bad += 1
                 continue
-            if self.mav.signing.secret_key is not None and isinstance(msg, mavlink2.MAVLink_unknown):
+            if signed and isinstance(msg, mavlink2.MAVLink_unknown):
                 # pymavlink returns unknown message ids before it checks the signature: unverifiable
                 self.rx_unverifiable += 1
                 continue
@@ -233,20 +256,44 @@ class Link:
                 self._peer_of[msg.get_srcSystem()] = addr
             if self.tlog is not None:
                 self.tlog.write(msg.get_msgbuf())
-            if self.on_message is not None:
+            if on_message is not None:
                 try:
-                    self.on_message(self, msg)
+                    on_message(self, msg)
                 except Exception:
                     self.handler_errors += 1
                     log.exception("%s: handler failed on %s", self.url, msg.get_type())
 
+    def _take_fields(self, item: tuple, addr: tuple[str, int] | None) -> bool:
+        """Offer a value tuple to ``on_fields``; False: it wants the message object."""
+        msgid, src, comp, seq, values, frame = item
+        try:
+            if not self.on_fields(self, msgid, src, comp, seq, values):
+                return False
+        except Exception:
+            self.handler_errors += 1
+            log.exception("%s: handler failed on message id %d", self.url, msgid)
+        self.rx_messages += 1
+        if addr is not None:
+            self._peer_of[src] = addr
+        if self.tlog is not None:
+            self.tlog.write(frame)
+        return True
+
     # -- send ---------------------------------------------------------------------------------
     def send(self, msg: Any) -> bytes:
         """Pack ``msg`` with this link's codec (sequence, system id) and send it."""
-        buf = bytes(msg.pack(self.mav))
+        buf = encode(self.mav, msg) or bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send() would)
         self.mav.total_packets_sent += 1
         self.send_raw(buf, getattr(msg, "target_system", getattr(msg, "target", 0)))
+        return buf
+
+    def send_payload(self, msgid: int, payload: bytes, target: int = 0) -> bytes:
+        """Send a message given as its payload in wire order (the hot setpoints: no object built)."""
+        buf = pack_payload(self.mav, msgid, payload)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
+        self.send_raw(buf, target)
         return buf
 
     def send_raw(self, buf: bytes, target: int | None = None) -> None:
@@ -382,11 +429,63 @@ class _Datagram(asyncio.DatagramProtocol):
         log.debug("%s: %s", self.link.url, exc)
 
 
+class _UdpHub:
+    """Every UDP link of one event loop behind a single epoll descriptor (Linux).
+
+    The event loop wakes up once for all the sockets that have data, and each round reads one
+    datagram from every ready socket (vehicles are served in turn), until none has data: after a
+    pause of the ground station every vehicle's backlog is decoded before the next control tick
+    runs, and no read ends in an exception (a loop callback per socket and wake-up, with a read that
+    fails to end its drain, cost about 3 us more a datagram at 200 vehicles)."""
+
+    ROUNDS_MAX = 4096  # a flood cannot keep the loop from its timers for longer than this many rounds
+    _hubs: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _UdpHub] = weakref.WeakKeyDictionary()
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop_ref = weakref.ref(loop)  # the hub lives as long as its loop, never longer
+        self._epoll = select.epoll()
+        self._by_fd: dict[int, _UdpSocket] = {}
+        loop.add_reader(self._epoll.fileno(), self._ready)
+
+    @classmethod
+    def of(cls, loop: asyncio.AbstractEventLoop) -> _UdpHub:
+        hub = cls._hubs.get(loop)
+        if hub is None:
+            hub = cls._hubs[loop] = cls(loop)
+        return hub
+
+    def add(self, us: _UdpSocket) -> None:
+        fd = us.sock.fileno()
+        self._by_fd[fd] = us
+        self._epoll.register(fd, select.EPOLLIN)
+
+    def remove(self, us: _UdpSocket) -> None:
+        fd = us.sock.fileno()
+        if self._by_fd.pop(fd, None) is not None:
+            self._epoll.unregister(fd)
+        if not self._by_fd:
+            loop = self._loop_ref()
+            if loop is not None:
+                self._hubs.pop(loop, None)
+                if not loop.is_closed():
+                    loop.remove_reader(self._epoll.fileno())
+            self._epoll.close()
+
+    def _ready(self) -> None:
+        poll, by_fd = self._epoll.poll, self._by_fd
+        for _ in range(self.ROUNDS_MAX):
+            events = poll(0)
+            if not events:
+                return
+            for fd, _mask in events:
+                us = by_fd.get(fd)
+                if us is not None:
+                    us.read_one()
+
+
 class _UdpSocket:
-    """A non-blocking UDP socket read by the event loop's reader: each wake-up drains every queued
-    datagram (up to ``DRAIN_MAX``), so after a pause of the ground station every vehicle's backlog is
-    decoded before the next control tick runs (asyncio's datagram transport reads one datagram per
-    wake-up and lets a tick see some vehicles' fresh packets next to others' stale ones)."""
+    """A non-blocking UDP socket, read by its loop's :class:`_UdpHub` (or, without epoll, by a reader
+    of its own that drains every queued datagram, up to ``DRAIN_MAX``, per wake-up)."""
 
     DRAIN_MAX = 4096
 
@@ -395,18 +494,29 @@ class _UdpSocket:
         self.link = link
         self._proto = _Datagram(link)
         self._loop = asyncio.get_running_loop()
-        self._loop.add_reader(sock.fileno(), self._read_ready)
+        self._hub: _UdpHub | None = None
+        if hasattr(select, "epoll"):
+            self._hub = _UdpHub.of(self._loop)
+            self._hub.add(self)
+        else:
+            self._loop.add_reader(sock.fileno(), self._read_ready)
+
+    def read_one(self) -> bool:
+        """Read and dispatch one datagram; False when none was waiting."""
+        try:
+            data, addr = self.sock.recvfrom(65536)
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError as exc:  # ICMP port unreachable before the vehicle is up: expected
+            self._proto.error_received(exc)
+            return False
+        self._proto.datagram_received(data, addr)
+        return True
 
     def _read_ready(self) -> None:
         for _ in range(self.DRAIN_MAX):
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
+            if not self.read_one():
                 return
-            except OSError as exc:  # ICMP port unreachable before the vehicle is up: expected
-                self._proto.error_received(exc)
-                return
-            self._proto.datagram_received(data, addr)
 
     def sendto(self, buf: bytes, addr: tuple[str, int] | None = None) -> None:
         if addr is None:
@@ -416,8 +526,11 @@ class _UdpSocket:
 
     def close(self) -> None:
         try:
-            self._loop.remove_reader(self.sock.fileno())
-        except (ValueError, RuntimeError):
+            if self._hub is not None:
+                self._hub.remove(self)
+            else:
+                self._loop.remove_reader(self.sock.fileno())
+        except (ValueError, RuntimeError, OSError):
             pass
         self.sock.close()
 

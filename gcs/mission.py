@@ -38,13 +38,13 @@ from typing import Any
 import numpy as np
 
 from control.frames import world_to_heading_frd
-from gcs.adapters import Autopilot, VehicleTimeoutError, adapter_for, wait_until
+from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, wait_until
 from gcs.commands import CommandError
 from gcs.loop import Pacer, goto_velocity
 from gcs.rundir import RunDir, StatusLine
 from gcs.station import GroundStation, StartupError
 from gcs.supervisor import Level, Supervisor, VehicleHealth
-from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState
+from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions
 
 log = logging.getLogger("gcs.mission")
 
@@ -545,11 +545,7 @@ class Mission:
     # -- control tick -------------------------------------------------------------------------
     def positions(self, ahead_s: float = 0.0) -> np.ndarray:
         """Newest positions, extrapolated with each vehicle's velocity to its clock's now + ``ahead_s``."""
-        out = np.empty((len(self.vehicles), 3))
-        for k, v in enumerate(self.vehicles):
-            p = v.predicted_position(v.clock.now_s() + ahead_s)
-            out[k] = p if p is not None else np.nan
-        return out
+        return fleet_positions(self.vehicles, ahead_s)
 
     async def _ticker(self) -> None:
         assert self.pacer is not None
@@ -603,10 +599,10 @@ class Mission:
                                   self.opt.hover_speed_m_s)
         if v_enu is not None:
             self._record_commands(t, v_enu)
-            frd = world_to_heading_frd(v_enu, yaws)
-            for k, (v, a) in enumerate(zip(vs, self.adapters, strict=True)):
+            frd = world_to_heading_frd(v_enu, yaws).tolist()
+            for v, a, row in zip(vs, self.adapters, frd, strict=True):
                 tb = int(v.clock.now_s() * 1000)
-                v.link.send(a.velocity_message(v, frd[k], tb))
+                v.link.send_payload(SETPOINT_MSG_ID, a.velocity_payload(v, row, tb), v.sysid)
         self._log_row(t, p)
         if self.supervise:
             self._supervise(p, out)

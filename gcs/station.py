@@ -21,7 +21,7 @@ from gcs.commands import Commander
 from gcs.forward import Forwarder
 from gcs.human import HumanInput
 from gcs.links import Link, open_link
-from gcs.vehicle import MAV_TYPE_GCS, TangentPlane, VehicleState
+from gcs.vehicle import FIELD_MESSAGE_IDS, MAV_TYPE_GCS, TangentPlane, VehicleState
 
 log = logging.getLogger("gcs.station")
 
@@ -69,8 +69,15 @@ class GroundStation:
 
     async def open_vehicle_links(self, urls: list[str]) -> None:
         for url in urls:
-            self.links.append(await open_link(url, self.gcs_sysid, self._on_vehicle_message, self.tlog,
-                                              key=self.key, link_id=self._link_id()))
+            link = await open_link(url, self.gcs_sysid, None, self.tlog, key=self.key, link_id=self._link_id())
+            self.links.append(self.attach_vehicle_link(link))
+
+    def attach_vehicle_link(self, link: Link) -> Link:
+        """Route a link's messages to the vehicles (objects to on_message, the hot telemetry as values)."""
+        link.on_message = self._on_vehicle_message
+        link.on_fields = self._on_vehicle_fields
+        link.field_ids = FIELD_MESSAGE_IDS
+        return link
 
     async def open_joystick(self, url: str) -> None:
         self.joystick_links.append(await open_link(url, self.gcs_sysid, self._on_joystick_message, self.tlog,
@@ -143,6 +150,16 @@ class GroundStation:
     def _on_joystick_message(self, link: Link, msg: Any) -> None:
         if msg.get_type() == "MANUAL_CONTROL":
             self._manual_control(msg, f"joystick {link.url}", link)
+
+    def _on_vehicle_fields(self, link: Link, msgid: int, src: int, comp: int, seq: int, values: tuple) -> bool:
+        """Position and attitude of a known vehicle on its own link, as values (no message object; about
+        a third of the cost). Anything else, or a forward link that needs the object, goes through
+        :meth:`_on_vehicle_message`."""
+        v = self.by_sysid.get(src)
+        if v is None or v.link is not link or v.wants_messages or self.forwarder.links:
+            return False
+        v.handle_fields(msgid, comp, seq, values, time.monotonic())
+        return True
 
     def _on_vehicle_message(self, link: Link, msg: Any) -> None:
         src = msg.get_srcSystem()
