@@ -1,19 +1,20 @@
 """Ground-station I/O: telemetry in, control step, setpoints out, for 5, 50 and 200 vehicles (issue 7).
 
-Vehicles: one sender process plays N vehicles. Every telemetry frame it sends one datagram per
+Vehicles: one sender process plays N vehicles. Every telemetry frame it packs one datagram per
 vehicle with GLOBAL_POSITION_INT + ATTITUDE (and HEARTBEAT once a second), as a simulator does,
-from system id i + 1 to the ground-station port BASE + i. Each vehicle's MAVLink sequence numbers
-run on, and the sender counts what it sent, so loss is exact.
-It also receives the setpoints and takes their kernel arrival stamps (SO_TIMESTAMPNS).
+and then sends the frame as one burst, from system id i + 1 to the ground-station port BASE + i.
+Each vehicle's MAVLink sequence numbers run on, and the sender counts what it sent, so loss is
+exact. It also receives the setpoints and takes their kernel arrival stamps (SO_TIMESTAMPNS).
 
 Ground station (one process, one thread, so at most one core; its CPU share is printed):
 
 - ``ours``: the gcs receive path: :class:`gcs.station.GroundStation` with one ``udpin`` link per
-  vehicle (:mod:`gcs.links`: asyncio datagram endpoints, one pymavlink codec per link), routing by
-  system id and :meth:`gcs.vehicle.VehicleState.handle`; then, at 50 Hz in vehicle time, the
-  control step of ``gcs.mission.Mission._tick`` in formation mode (predicted positions, the
-  ``FormationController`` over a rigid graph of N vehicles, heading-frame rotation, the ArduPilot
-  adapter's SET_POSITION_TARGET_LOCAL_NED on each vehicle's link).
+  vehicle (:mod:`gcs.links`: every UDP socket behind one epoll descriptor, :mod:`gcs.codec` decoding
+  whole datagrams, the hot telemetry as value tuples), routing by system id and
+  :meth:`gcs.vehicle.VehicleState.handle_fields`; then, at 50 Hz in vehicle time, the control step of
+  ``gcs.mission.Mission._tick`` in formation mode (``fleet_positions``, the ``FormationController``
+  over a rigid graph of N vehicles, heading-frame rotation, the ArduPilot adapter's
+  SET_POSITION_TARGET_LOCAL_NED payload on each vehicle's link).
 - ``mavutil``: the common pymavlink script doing the same job: one ``mavutil.mavlink_connection``
   per vehicle, polled round-robin with blocking ``recv_match(blocking=True, timeout=1 ms)``, the same
   projection and control step, ``mav.set_position_target_local_ned_send`` per vehicle.
@@ -31,9 +32,9 @@ after the sender stops (kernel drops and an unread backlog both count as lost), 
 up (median latency under two loop periods, and that of the window's last quarter < first quarter
 + one loop period): a ground station seconds behind its vehicles is not keeping up.
 The mavutil connections keep their default socket buffers, as such scripts do; ours asks for 8 MB.
-Then, to say where the time goes: (3) each stage of our receive path and of the tick, in-process on
-the same datagrams (:func:`breakdown`), and (4) two cheaper designs measured on this machine
-(:func:`alternatives`). ``--pyspy FILE`` / ``--profile FILE`` sample a single ``--vehicles`` trial.
+Then, to say where the time goes, (3) each stage of our receive path and of the tick, in-process on
+the same datagrams (:func:`breakdown`). ``--pyspy FILE`` / ``--profile FILE`` sample a single
+``--vehicles`` trial.
 
     .venv/bin/python -m benchmarks.bench_gcs_io [--quick] [--vehicles 200] [--hz 50] [--seconds 5]
 """
@@ -456,11 +457,11 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
 
     from control.frames import world_to_heading_frd
     from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
-    from gcs.codec import pack_payload
+    from gcs.codec import decode_datagram, pack_payload
     from gcs.commands import Commander
     from gcs.links import Link, new_codec, parse_url
     from gcs.station import GroundStation
-    from gcs.vehicle import TangentPlane, fleet_positions
+    from gcs.vehicle import FIELD_MESSAGE_IDS, TangentPlane, fleet_positions
 
     plane = TangentPlane(*ORIGIN)
     geo = [plane.to_geodetic(p) for p in _formation(n)]
@@ -504,11 +505,23 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
 
     codecs = [new_codec(255) for _ in range(n)]
 
-    def parse_only(data) -> None:
+    def parse_only(data) -> None:  # the baseline decoder: pymavlink's parser
         for i in range(n):
             c = codecs[i]
             for d in data[i]:
                 c.parse_buffer(d)
+
+    def decode_objects(data) -> None:  # gcs.codec, pymavlink's message objects
+        for i in range(n):
+            c = codecs[i]
+            for d in data[i]:
+                decode_datagram(c, d)
+
+    def decode_values(data) -> None:  # gcs.codec, the hot telemetry as value tuples (the station's path)
+        for i in range(n):
+            c = codecs[i]
+            for d in data[i]:
+                decode_datagram(c, d, FIELD_MESSAGE_IDS)
 
     station = GroundStation(tuple(range(1, n + 1)), plane, event=lambda s: None)
     links = [station.attach_vehicle_link(Link(f"udpin:127.0.0.1:{30000 + i}",
@@ -541,7 +554,7 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
         out = []
         for i, ds in enumerate(next_data()):
             for d in ds:
-                msgs = codecs[i].parse_buffer(d) or []
+                msgs = decode_datagram(codecs[i], d)
                 w = wall0 + msgs[0].time_boot_ms / 1000.0
                 out.extend((i + 1, m, w) for m in msgs)
         return out
@@ -563,6 +576,8 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     n_stamped = 2 * n * frames
     row = {"area": "gcs_io", "kind": "breakdown", "vehicles": n, "messages": n_msgs,
            "parse_buffer_us": per_msg(parse_only),
+           "codec_objects_us": per_msg(decode_objects),
+           "codec_values_us": per_msg(decode_values),
            "feed_route_handle_us": feed_us,
            "vehicle_handle_us": per_msg(handle_only, decoded_data),
            "vehicle_clock_add_us": per_msg(clock_only, stamped_data) * n_msgs / n_stamped}
@@ -606,129 +621,16 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     return row
 
 
-def alternatives(datagrams: int = 4000) -> dict:
-    """What-if figures for the lead: the receive costs of two cheaper designs, on this machine.
-
-    - one datagram per event-loop wake-up (asyncio's DatagramProtocol, which gcs.links uses) against a
-      ``loop.add_reader`` callback that drains the socket with ``recvfrom`` until it is empty;
-    - pymavlink's ``parse_buffer`` against a struct + fastcrc decoder of the two hot telemetry messages.
-    """
-    from pymavlink.dialects.v20 import ardupilotmega as m2
-
-    def fill(port: int) -> None:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        for _ in range(datagrams):
-            s.sendto(b"x" * 80, ("127.0.0.1", port))
-        s.close()
-
-    def bound(port: int) -> socket.socket:
-        r = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        r.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
-        r.bind(("127.0.0.1", port))
-        r.setblocking(False)
-        return r
-
-    async def endpoint(port: int) -> float:
-        loop = asyncio.get_running_loop()
-        r = bound(port)
-        fill(port)
-        done, count = loop.create_future(), [0]
-
-        class Proto(asyncio.DatagramProtocol):
-            def datagram_received(self, data, addr) -> None:
-                count[0] += 1
-                if count[0] == datagrams:
-                    done.set_result(None)
-
-        t = time.perf_counter()
-        transport, _ = await loop.create_datagram_endpoint(Proto, sock=r)
-        await asyncio.wait_for(done, 10)
-        el = time.perf_counter() - t
-        transport.close()
-        return 1e6 * el / datagrams
-
-    async def drain(port: int) -> float:
-        loop = asyncio.get_running_loop()
-        r = bound(port)
-        fill(port)
-        done, count = loop.create_future(), [0]
-
-        def ready() -> None:
-            while True:
-                try:
-                    r.recvfrom(2048)
-                except BlockingIOError:
-                    return
-                count[0] += 1
-                if count[0] == datagrams:
-                    done.set_result(None)
-                    return
-
-        t = time.perf_counter()
-        loop.add_reader(r.fileno(), ready)
-        await asyncio.wait_for(done, 10)
-        el = time.perf_counter() - t
-        loop.remove_reader(r.fileno())
-        r.close()
-        return 1e6 * el / datagrams
-
-    port = PORT_BLOCK + 250 * SLOTS  # 31750
-    ep = min(asyncio.run(endpoint(port)) for _ in range(3))
-    dr = min(asyncio.run(drain(port + 1)) for _ in range(3))
-
-    mav = m2.MAVLink(None, srcSystem=7, srcComponent=1)
-    bufs = []
-    for k in range(5000):
-        b = b""
-        for msg in (m2.MAVLink_global_position_int_message(k, 473977420, 85455940, 508000, 20000, 0, 0, 0, 0),
-                    m2.MAVLink_attitude_message(k, 0.01, -0.02, 0.3, 0.0, 0.0, 0.0)):
-            b += msg.pack(mav)
-            mav.seq = (mav.seq + 1) & 0xFF
-        bufs.append(b)
-    from pymavlink.generator.mavcrc import x25crc
-
-    extra = {33: m2.MAVLink_global_position_int_message.crc_extra, 30: m2.MAVLink_attitude_message.crc_extra}
-    fmt = {33: struct.Struct("<IiiiihhhH"), 30: struct.Struct("<Iffffff")}
-
-    def fast(d: bytes) -> list:
-        out, k = [], 0
-        while k + 12 <= len(d) and d[k] == 0xFD:
-            plen = d[k + 1]
-            msgid = d[k + 7] | d[k + 8] << 8 | d[k + 9] << 16
-            end = k + 10 + plen
-            if x25crc(d[k + 1:end] + bytes((extra[msgid],))).crc != (d[end] | d[end + 1] << 8):
-                break
-            f = fmt[msgid]
-            out.append((d[k + 5], msgid, f.unpack(d[k + 10:end].ljust(f.size, b"\0"))))
-            k = end + 2
-        return out
-
-    codec = m2.MAVLink(None, 255, 190)
-    codec.robust_parsing = True
-
-    def best(fn) -> float:
-        times = []
-        for _ in range(3):
-            t = time.perf_counter()
-            for b in bufs:
-                fn(b)
-            times.append(time.perf_counter() - t)
-        return min(times)
-
-    py, st = best(codec.parse_buffer), best(fast)
-    return {"area": "gcs_io", "kind": "alternatives", "asyncio_endpoint_us_per_datagram": ep,
-            "add_reader_drain_us_per_datagram": dr, "pymavlink_parse_us_per_msg": 1e6 * py / (2 * len(bufs)),
-            "struct_fastcrc_us_per_msg": 1e6 * st / (2 * len(bufs))}
-
-
 def print_breakdown(r: dict) -> None:
     print(f"Where our ground station's time goes, in-process on the same datagrams ({r['vehicles']} vehicles, "
           f"{r['messages']} messages; best of 5 passes)")
-    print(f"  per message: Link.feed + routing + VehicleState.handle {r['feed_route_handle_us']:.1f} us = "
-          f"pymavlink parse_buffer {r['parse_buffer_us']:.1f} us + VehicleState.handle {r['vehicle_handle_us']:.1f} us"
-          f" (of which VehicleClock.add {r['vehicle_clock_add_us']:.1f} us per stamped message) + routing/dispatch")
+    print(f"  per message: Link.feed + routing + VehicleState update {r['feed_route_handle_us']:.1f} us, of which "
+          f"decoding {r['codec_values_us']:.1f} us (gcs.codec; as pymavlink objects {r['codec_objects_us']:.1f} us; "
+          f"pymavlink's parse_buffer {r['parse_buffer_us']:.1f} us) and VehicleClock.add "
+          f"{r['vehicle_clock_add_us']:.1f} us per stamped message; VehicleState.handle of an object "
+          f"{r['vehicle_handle_us']:.1f} us")
     print(f"  per 50 Hz tick: controller {r['tick_controller_ms']:.2f} ms, predicted positions "
-          f"{r['tick_positions_ms']:.2f} ms, setpoint encode (pymavlink pack) {r['tick_encode_ms']:.2f} ms, "
+          f"{r['tick_positions_ms']:.2f} ms, setpoint encode {r['tick_encode_ms']:.2f} ms, "
           f"sendto {r['tick_sendto_ms']:.2f} ms")
 
 
@@ -909,7 +811,6 @@ def run(quick: bool = False, sizes: tuple[int, ...] = (5, 50, 200)) -> list[dict
         ours["ratio_rate"] = (ours["max_rate_no_loss"] / base["max_rate_no_loss"]) if base["max_rate_no_loss"] else None
         rows += [base, ours]
     rows.append(breakdown(sizes[-1], frames=50 if quick else 100))
-    rows.append(alternatives())
     return rows
 
 
@@ -943,12 +844,6 @@ def print_table(rows: list[dict]) -> None:
     for r in rows:
         if r.get("kind") == "breakdown":
             print_breakdown(r)
-        if r.get("kind") == "alternatives":
-            print(f"  cheaper designs, measured here: receive via asyncio DatagramProtocol "
-                  f"{r['asyncio_endpoint_us_per_datagram']:.1f} us/datagram vs add_reader + recvfrom drain loop "
-                  f"{r['add_reader_drain_us_per_datagram']:.1f} us; decode via pymavlink "
-                  f"{r['pymavlink_parse_us_per_msg']:.1f} us/msg vs struct + CRC for GLOBAL_POSITION_INT/ATTITUDE "
-                  f"{r['struct_fastcrc_us_per_msg']:.1f} us/msg")
     mx = [r for r in rows if r.get("kind") == "max_rate"]
     if mx:
         print("Ground station: highest total message rate received without loss and without a growing backlog "

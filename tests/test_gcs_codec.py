@@ -228,3 +228,40 @@ def test_vehicle_clock_skips_a_second_sample_of_the_same_instant_and_survives_a_
     assert c.now_s(7.0) == pytest.approx(3.0, abs=1e-3)
     c.add(500, 7.1)
     assert c.resets == 1 and c.latest_s == 0.5 and c.now_s(7.1) == pytest.approx(0.5)
+
+
+def test_udp_links_share_one_epoll_reader_and_leave_nothing_behind():
+    import asyncio
+    import socket
+
+    from gcs.links import _UdpHub, open_link
+
+    ports = [26490, 26491, 26492]  # inside the gcs tests' range
+
+    async def main() -> None:
+        got: dict[str, list[int]] = {}
+        links = [await open_link(f"udpin:127.0.0.1:{p}", on_message=lambda link, m: got.setdefault(
+            link.url, []).append(m.get_seq())) for p in ports]
+        loop = asyncio.get_running_loop()
+        assert len({id(link._transport._hub) for link in links}) == 1 and loop in _UdpHub._hubs
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        mav = m2.MAVLink(None, 5, 1)
+        for k in range(30):  # a backlog of 10 datagrams a socket: read in turn, in order, all of them
+            buf = m2.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            tx.sendto(buf, ("127.0.0.1", ports[k % 3]))
+        for _ in range(100):
+            await asyncio.sleep(0.01)
+            if sum(map(len, got.values())) == 30:
+                break
+        assert [got[link.url] for link in links] == [list(range(i, 30, 3)) for i in range(3)]
+        links[0].close()
+        tx.sendto(m2.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(mav), ("127.0.0.1", ports[1]))
+        await asyncio.sleep(0.05)
+        assert len(got[links[1].url]) == 11
+        for link in links[1:]:
+            link.close()
+        assert loop not in _UdpHub._hubs
+        tx.close()
+
+    asyncio.run(main())
