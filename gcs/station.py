@@ -120,11 +120,21 @@ class GroundStation:
     def start_heartbeat(self) -> None:
         self._tasks.append(asyncio.create_task(self._heartbeat(), name="gcs-heartbeat"))
 
+    HEARTBEAT_SLICES = 10  # 1 Hz to every link, sent a tenth of the links at a time
+
     async def _heartbeat(self) -> None:
+        # in slices, so that 200 links do not cost one 1 ms burst (as long as a whole telemetry frame's
+        # worth of receiving) once a second
+        hb = mavlink2.MAVLink_heartbeat_message(*MAV_TYPE_GCS_HEARTBEAT, 3)
+        for link in self.links:  # the first one to every link at once: a udpout vehicle learns our address from it
+            link.send(hb)
+        await asyncio.sleep(1.0)
         while True:
-            for link in self.links:
-                link.send(mavlink2.MAVLink_heartbeat_message(*MAV_TYPE_GCS_HEARTBEAT, 3))
-            await asyncio.sleep(1.0)
+            links = list(self.links)
+            for k in range(self.HEARTBEAT_SLICES):
+                for link in links[k::self.HEARTBEAT_SLICES]:
+                    link.send(hb)
+                await asyncio.sleep(1.0 / self.HEARTBEAT_SLICES)
 
     def close(self) -> None:
         for t in self._tasks:
