@@ -3,42 +3,62 @@ over loopback UDP; every figure of the ground-control issue asserted from the si
 
 from __future__ import annotations
 
+import functools
 import json
-import threading
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from side_by_side import Runs, wanted
 
 from formation.config import load_scenario
-from formation.demo import run_demo
+from formation.demo import DemoResult, _contacts, run_demo
 from formation.metrics import load_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
+FORMATION = str(Path(sys.executable).with_name("formation"))
 SPEEDUP = 5.0
+FAST = {"scenario1": 33000, "scenario2": 33200}  # speed-up 5 flights: base port (joystick port + 100)
 
 
-@pytest.fixture(scope="module")
-def demos(tmp_path_factory) -> dict:
-    out: dict = {}
-    errors: list[BaseException] = []
+def demo(name: str, out: Path, speedup: float, base_port: int) -> DemoResult:
+    """``formation demo`` (that is, :func:`run_demo`) in its own process, so that flights can run side by
+    side: two reports drawn at once in one interpreter break matplotlib's mathtext parser. The result
+    is rebuilt from what run_demo wrote: its summary.json and the truth log it reads the contacts from."""
+    cmd = [FORMATION, "demo", "--config", str(ROOT / "configs" / f"{name}.yaml"), "--speedup", str(speedup),
+           "--out", str(out), "--base-port", str(base_port), "--joystick-port", str(base_port + 100), "--quiet"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120 + 2 * 240 / speedup)
+    if not (out / "summary.json").exists():
+        raise RuntimeError(f"formation demo exited {r.returncode} without a report: {r.stderr[-3000:]}")
+    summary = json.loads((out / "summary.json").read_text())
+    return DemoResult(out, summary, summary["gcs_exit_code"], _contacts(out / "truth"))
 
-    def slow_run() -> None:
-        # scenario 1 at speed-up 1 flies in real time (~100 s) and needs little CPU: it runs beside the others
-        try:
-            out["scenario1@1"] = run_demo(ROOT / "configs" / "scenario1.yaml", tmp_path_factory.mktemp("x1"),
-                                          speedup=1.0, base_port=33400, joystick_port=33500, progress=False)
-        except BaseException as exc:  # re-raised in the test that needs it
-            errors.append(exc)
 
-    slow = threading.Thread(target=slow_run, daemon=True)
-    slow.start()
-    for name, port in [("scenario1", 33000), ("scenario2", 33200)]:
-        d = tmp_path_factory.mktemp(name)
-        out[name] = run_demo(ROOT / "configs" / f"{name}.yaml", d, speedup=SPEEDUP, base_port=port,
-                             joystick_port=port + 100, progress=False)
-    out["_slow"] = (slow, errors)
-    return out
+def speedup1_flight(out: Path) -> DemoResult:
+    """Scenario 1 at speed-up 1: ~100 s in real time on ~15 % of a core, so it flies in the background
+    from the start of the session (tests/conftest.py) and its test runs last."""
+    return demo("scenario1", out, 1.0, 33400)
+
+
+def _flights_of(item) -> list[str]:
+    callspec = getattr(item, "callspec", None)
+    if callspec is not None and "name" in callspec.params:
+        return [callspec.params["name"]]
+    return {"test_scenario2_route_differs_from_scenario1": ["scenario1", "scenario2"],
+            "test_waypoint_times_match_at_speedup_1": ["scenario1"]}.get(item.originalname, [])
+
+
+@pytest.fixture(scope="session")  # session: the speed-up 1 comparison, run last, reads scenario 1 too
+def demos(request, tmp_path_factory) -> Runs:
+    """The speed-up 5 flights, side by side, each on a core of its own (each uses ~35 % of a core: it
+    mostly waits on the simulator's clock)."""
+    names = wanted(request, __file__, _flights_of)
+    jobs = {name: functools.partial(demo, name, tmp_path_factory.mktemp(name), SPEEDUP, port)
+            for name, port in FAST.items() if name in names}
+    with Runs(jobs, workers=len(jobs), pin=True) as runs:
+        yield runs
 
 
 @pytest.mark.parametrize("name", ["scenario1", "scenario2"])
@@ -70,14 +90,10 @@ def test_scenario2_route_differs_from_scenario1(demos) -> None:
     assert demos["scenario2"].summary["human_input_s"] > 10
 
 
-def test_waypoint_times_match_at_speedup_1(demos) -> None:
+@pytest.mark.background("speedup1_flight")
+def test_waypoint_times_match_at_speedup_1(demos, background) -> None:
     """Issue 4: paced by the vehicles' clock, the flight at --speedup 1 matches the one at 5 within 5 %."""
-    thread, errors = demos["_slow"]
-    thread.join(timeout=400)
-    assert not thread.is_alive(), "the speed-up 1 flight did not finish"
-    if errors:
-        raise errors[0]
-    slow = demos["scenario1@1"]
+    slow = background  # (raises if the flight did not end within run_demo's timeout)
     assert slow.summary["mission_complete"] and slow.contacts == []
     fast = demos["scenario1"].summary["waypoints_reached_s"]
     for t1, t5 in zip(slow.summary["waypoints_reached_s"], fast, strict=True):

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
+from side_by_side import Runs, wanted
 
 from formation.config import load_scenario
 from formation.metrics import load_trajectory, summarize
@@ -25,6 +27,12 @@ pytestmark = pytest.mark.slow
 FORMATION = str(Path(sys.executable).with_name("formation"))
 SCENARIO = "configs/scenario1.yaml"
 SPEEDUP = 5
+FULL = [("ardupilot", 26400), ("px4", 26420)]  # (autopilot, base port) of the complete flights
+# Each flight (two processes, ~0.4 of a core, mostly waiting on the simulated clock) runs in the
+# module fixture ``flights``, WORKERS at a time, each on its own ports and core (see side_by_side);
+# every test asserts on its own flight (figures as in the serial run: waypoint times within 0.05 s,
+# bound ratio 0.032-0.034).
+WORKERS = 2
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
@@ -92,17 +100,21 @@ class JoystickSpammer(threading.Thread):
         s.close()
 
 
-@pytest.mark.parametrize("autopilot,port", [("ardupilot", 26400), ("px4", 26420)])
-def test_scenario1_flies_to_completion_over_mavlink(tmp_path, autopilot, port):
+def fly_scenario1(tmp_path: Path, autopilot: str, port: int) -> subprocess.CompletedProcess:
     sim = start_sim(tmp_path, port, autopilot)
     spam = JoystickSpammer(port + 19)
     try:
         spam.start()
         cmd = gcs_cmd(tmp_path, port, "--autopilot", "auto", "--joystick", f"udpin:127.0.0.1:{port + 19}")
-        gcs = subprocess.run(cmd, capture_output=True, text=True, timeout=200)
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=200)
     finally:
         spam.stop_flag.set()
         stop(sim)
+
+
+@pytest.mark.parametrize("autopilot,port", FULL)
+def test_scenario1_flies_to_completion_over_mavlink(flights, autopilot, port):
+    tmp_path, gcs = flights[autopilot]
     events_log = (tmp_path / "G" / "events.log").read_text()
     assert gcs.returncode == 0, events_log[-3000:] + gcs.stderr[-2000:]
     g, truth, events = truth_summary(tmp_path)
@@ -119,9 +131,8 @@ def test_scenario1_flies_to_completion_over_mavlink(tmp_path, autopilot, port):
     assert sum(e["kind"] == "disarmed" for e in events) == 5
 
 
-def test_sigkill_midflight_leaves_vehicles_holding(tmp_path):
-    """Also flown with MAVLink 2 signing on both sides: the vehicles accept only signed commands."""
-    port = 26440
+def fly_sigkill(tmp_path: Path, port: int) -> float:
+    """Signed flight; the ground station is SIGKILLed at waypoint 1. Returns the (monotonic) kill time."""
     key = tmp_path / "signing.key"
     key.write_bytes(bytes(range(100, 132)))
     key.chmod(0o600)
@@ -145,6 +156,12 @@ def test_sigkill_midflight_leaves_vehicles_holding(tmp_path):
     finally:
         stop(gcs)
         stop(sim)
+    return killed_wall
+
+
+def test_sigkill_midflight_leaves_vehicles_holding(flights):
+    """Also flown with MAVLink 2 signing on both sides: the vehicles accept only signed commands."""
+    tmp_path, killed_wall = flights["sigkill"]
     assert killed_wall > 0
     events = [json.loads(line) for line in (tmp_path / "T" / "events.jsonl").read_text().splitlines() if line]
     timeouts = {e["id"] for e in events if e["kind"] == "setpoint_timeout"}
@@ -198,8 +215,7 @@ class CuttableProxy(threading.Thread):
         self.back.close()
 
 
-def test_vehicle_silent_midflight_makes_all_hold_and_land(tmp_path):
-    port = 26460
+def fly_silent(tmp_path: Path, port: int) -> tuple[int, Path]:
     proxy = CuttableProxy(port + 10, port + 2)  # vehicle 3 (index 2) through the proxy
     sim = start_sim(tmp_path, port)
     proxy.start()
@@ -223,6 +239,11 @@ def test_vehicle_silent_midflight_makes_all_hold_and_land(tmp_path):
         stop(gcs)
         stop(sim)
         proxy.stop_flag.set()
+    return code, log
+
+
+def test_vehicle_silent_midflight_makes_all_hold_and_land(flights):
+    tmp_path, (code, log) = flights["silent"]
     events_log = log.read_text()
     assert code == 4, events_log[-3000:]  # vehicle 3 cannot be confirmed landed
     # a frozen position breaks the edge bounds within a fraction of a second, before stale_telemetry_s
@@ -237,3 +258,29 @@ def test_vehicle_silent_midflight_makes_all_hold_and_land(tmp_path):
     p = traj.positions_m
     a, b = np.triu_indices(5, 1)
     assert float(np.linalg.norm(p[:, a] - p[:, b], axis=-1).min()) > load_scenario(SCENARIO).formation.d_low_m
+
+
+# -- the flights, side by side -------------------------------------------------------------------
+
+
+def _flights_of(item: pytest.Item) -> list[str]:
+    callspec = getattr(item, "callspec", None)
+    if callspec is not None and "autopilot" in callspec.params:
+        return [callspec.params["autopilot"]]
+    return {"test_sigkill_midflight_leaves_vehicles_holding": ["sigkill"],
+            "test_vehicle_silent_midflight_makes_all_hold_and_land": ["silent"]}.get(item.originalname, [])
+
+
+@pytest.fixture(scope="module")
+def flights(request, tmp_path_factory):
+    """name -> (its directory, what its flight returned), for the flights the selected tests read."""
+    names = wanted(request, __file__, _flights_of)
+    plan = {**{a: functools.partial(fly_scenario1, autopilot=a, port=p) for a, p in FULL},  # longest first
+            "silent": functools.partial(fly_silent, port=26460), "sigkill": functools.partial(fly_sigkill, port=26440)}
+
+    def job(name):
+        d = tmp_path_factory.mktemp(name)
+        return lambda: (d, plan[name](d))
+
+    with Runs({name: job(name) for name in plan if name in names}, WORKERS, pin=True) as runs:
+        yield runs

@@ -1,14 +1,19 @@
 """End to end under faults: ``formation sim`` (scripted faults, link impairments, signing) and
 ``formation gcs`` as processes over loopback UDP, speed-up 8, figures from the simulator's truth
 (ports 36100-36199). The runner is :func:`formation.bench_faults.run_case`; ``formation bench
-faults`` flies the same cases several times each."""
+faults`` flies the same cases several times each.
+
+The cases are flown by one module fixture, two at a time (each on its own ports and core), and
+every test asserts on its own case; see ``WORKERS``."""
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
 import pytest
+from side_by_side import Runs, wanted
 
 from formation.bench_faults import CASES, FAULT_T_S, GUID_TIMEOUT_S, run_case
 from formation.config import load_scenario
@@ -17,24 +22,65 @@ pytestmark = pytest.mark.slow
 
 SC = load_scenario("configs/scenario1.yaml")
 SPEEDUP = 8.0
+# A case's two processes use ~0.55 of a core (they mostly wait on the simulated clock): two cases run
+# side by side, each pinned to a core of its own (side_by_side.Runs(pin=True)). Against the serial run
+# (4 module runs, more of loss10 and leader-silent alone) the 6 pinned runs gave the same outcomes and
+# figures: loss10 truth bound ratio 0.04-0.05 (0.04-0.30 serial), motor reaction 1.5 s (1.6), silent
+# reactions 0.5 s (0.5), leader-silent min pair distance 1.17-1.23 m (1.0-1.3). Unpinned, 1 run in 12
+# had a ground-station hiccup of ~0.14 s wall (1.1 s of vehicle time at speed-up 8) that aborted loss10,
+# and leader-silent's min pair distance fell to 0.9-1.0 m; three at a time: loss10 ratio 0.4-0.6.
+WORKERS = 2
+SILENT = [("follower-silent", 36100, 2), ("leader-silent", 36110, 0)]
+HEAVY = [("loss30", 36150), ("outage1s", 36160)]
+# case -> base UDP port (a case uses base..base+9)
+PORTS = {**{n: p for n, p, _ in SILENT}, "motor": 36120, "mode": 36130, "loss10": 36140,
+         **{n: p for n, p in HEAVY}, "gcs-kill": 36170, "signed": 36180}
+CASE_OF_TEST = {
+    "test_motor_loss_is_detected_and_handled_like_a_lost_vehicle": "motor",
+    "test_vehicle_switched_out_of_guided_is_handled_like_a_lost_vehicle": "mode",
+    "test_ten_percent_loss_with_delay_completes_within_bounds": "loss10",
+    "test_gcs_sigkill_vehicles_hold_by_themselves_and_a_new_gcs_lands_them": "gcs-kill",
+    "test_signed_mission_flies_rejects_intruders_and_never_logs_the_key": "signed",
+}
+# longest first (wall s at speed-up 8: ~20, 12-19, 16, 13, 13, 12, 12, 11, 8), so the two workers end together
+ORDER = ("loss10", "loss30", "signed", "gcs-kill", "motor", "follower-silent", "leader-silent", "mode", "outage1s")
 
 
-def fly(tmp_path, name, port):
-    r = run_case(CASES[name], tmp_path / name, port, SPEEDUP)
+def _case_of(item: pytest.Item) -> list[str]:
+    callspec = getattr(item, "callspec", None)
+    if callspec is not None and "name" in callspec.params:
+        return [callspec.params["name"]]
+    return [CASE_OF_TEST[item.originalname]] if item.originalname in CASE_OF_TEST else []
+
+
+@pytest.fixture(scope="module")
+def flights(request, tmp_path_factory):
+    """Every selected test's case, two at a time, one per core; yields (work directory, runs)."""
+    work = tmp_path_factory.mktemp("faults")
+    names = wanted(request, __file__, _case_of)
+    jobs = {n: functools.partial(run_case, CASES[n], work / n, PORTS[n], SPEEDUP) for n in ORDER if n in names}
+    with Runs(jobs, WORKERS, pin=True) as runs:
+        yield work, runs
+
+
+def fly(flights, name):
+    _, runs = flights
+    r = runs[name]
     printable = {k: v for k, v in r.__dict__.items() if k != "details"}
     print(json.dumps(printable, default=str))  # shown when an assertion fails
     print(json.dumps({k: v for k, v in r.details.items() if k != "traj"}, default=str))
     return r
 
 
-def events_log(tmp_path, name, run="G"):
-    return (tmp_path / name / run / "events.log").read_text()
+def events_log(flights, name, run="G"):
+    work, _ = flights
+    return (work / name / run / "events.log").read_text()
 
 
-@pytest.mark.parametrize("name,port,k", [("follower-silent", 36100, 2), ("leader-silent", 36110, 0)])
-def test_silent_vehicle_others_hold_within_1s_then_land(tmp_path, name, port, k):
-    r = fly(tmp_path, name, port)
-    log = events_log(tmp_path, name)
+@pytest.mark.parametrize("name,port,k", SILENT)
+def test_silent_vehicle_others_hold_within_1s_then_land(flights, name, port, k):
+    r = fly(flights, name)
+    log = events_log(flights, name)
     assert r.gcs_code == 4, log[-3000:]  # the silent vehicle cannot be confirmed landed
     # the frozen estimate of the silent vehicle may break an estimated edge bound a moment before
     # its position is old enough to call it lost: either reason names it
@@ -52,36 +98,36 @@ def test_silent_vehicle_others_hold_within_1s_then_land(tmp_path, name, port, k)
     assert float(v.max()) < 0.3
 
 
-def test_motor_loss_is_detected_and_handled_like_a_lost_vehicle(tmp_path):
-    r = fly(tmp_path, "motor", 36120)
-    assert r.gcs_code in (1, 4), events_log(tmp_path, "motor")[-3000:]
+def test_motor_loss_is_detected_and_handled_like_a_lost_vehicle(flights):
+    r = fly(flights, "motor")
+    assert r.gcs_code in (1, 4), events_log(flights, "motor")[-3000:]
     assert "vehicle 4 lost" in r.abort_reason and ("not following" in r.abort_reason or "tilted" in r.abort_reason)
     assert r.reaction_s is not None and r.reaction_s <= 3.0
     assert r.contacts == 0 and r.max_bound_ratio < 1.0
-    assert "cannot fly: landing them first" in events_log(tmp_path, "motor")
+    assert "cannot fly: landing them first" in events_log(flights, "motor")
 
 
-def test_vehicle_switched_out_of_guided_is_handled_like_a_lost_vehicle(tmp_path):
-    r = fly(tmp_path, "mode", 36130)
+def test_vehicle_switched_out_of_guided_is_handled_like_a_lost_vehicle(flights):
+    r = fly(flights, "mode")
     assert "vehicle 2 lost: left the offboard mode (now LOITER)" in r.abort_reason
     assert r.reaction_s is not None and r.reaction_s <= 1.0
     assert r.gcs_code in (1, 4) and r.contacts == 0 and r.max_bound_ratio < 1.0
     assert set(r.details["disarmed_ids"]) >= {0, 2, 3, 4}
 
 
-def test_ten_percent_loss_with_delay_completes_within_bounds(tmp_path):
-    r = fly(tmp_path, "loss10", 36140)
-    assert r.gcs_code == 0, events_log(tmp_path, "loss10")[-3000:]
+def test_ten_percent_loss_with_delay_completes_within_bounds(flights):
+    r = fly(flights, "loss10")
+    assert r.gcs_code == 0, events_log(flights, "loss10")[-3000:]
     truth = r.details["truth"]
     assert r.completed and truth["max_bound_ratio"] < 1.0
     assert r.contacts == 0 and truth["min_altitude_m"] >= SC.workspace.floor_z_m
     assert truth["min_pair_distance_m"] > SC.formation.d_low_m
 
 
-@pytest.mark.parametrize("name,port", [("loss30", 36150), ("outage1s", 36160)])
-def test_heavy_loss_or_outages_hold_and_land_without_breaking_a_bound(tmp_path, name, port):
-    r = fly(tmp_path, name, port)
-    log = events_log(tmp_path, name)
+@pytest.mark.parametrize("name,port", HEAVY)
+def test_heavy_loss_or_outages_hold_and_land_without_breaking_a_bound(flights, name, port):
+    r = fly(flights, name)
+    log = events_log(flights, name)
     if r.gcs_code == 3:  # could not even configure the vehicles through the loss: nothing may have flown
         assert r.details["sim_events"].get("armed", 0) == 0 and "nothing to land" in log, log[-3000:]
         return
@@ -98,11 +144,11 @@ def test_heavy_loss_or_outages_hold_and_land_without_breaking_a_bound(tmp_path, 
                                            or "bound ratio" in r.abort_reason)
 
 
-def test_gcs_sigkill_vehicles_hold_by_themselves_and_a_new_gcs_lands_them(tmp_path):
-    r = fly(tmp_path, "gcs-kill", 36170)
-    assert r.details["second"]["reattached"] is True, events_log(tmp_path, "gcs-kill", "G2")[-3000:]
+def test_gcs_sigkill_vehicles_hold_by_themselves_and_a_new_gcs_lands_them(flights):
+    r = fly(flights, "gcs-kill")
+    assert r.details["second"]["reattached"] is True, events_log(flights, "gcs-kill", "G2")[-3000:]
     assert r.gcs_code == 1  # re-attached, held, landed, disarmed
-    log2 = events_log(tmp_path, "gcs-kill", "G2")
+    log2 = events_log(flights, "gcs-kill", "G2")
     assert "re-attach: vehicle(s) [1, 2, 3, 4, 5] already armed" in log2 and "airborne" in log2
     assert "-> arm+takeoff" not in log2 and ": armed\n" not in log2 and "take-off accepted" not in log2
     ev = r.details["sim_events"]
@@ -118,10 +164,10 @@ def test_gcs_sigkill_vehicles_hold_by_themselves_and_a_new_gcs_lands_them(tmp_pa
     assert r.min_pair_distance_m > SC.formation.d_low_m  # (no bound figure: the killed gcs wrote no summary)
 
 
-def test_signed_mission_flies_rejects_intruders_and_never_logs_the_key(tmp_path):
-    r = fly(tmp_path, "signed", 36180)
-    s = json.loads((tmp_path / "signed" / "G" / "summary.json").read_text())
-    assert r.gcs_code == 0, events_log(tmp_path, "signed")[-3000:]
+def test_signed_mission_flies_rejects_intruders_and_never_logs_the_key(flights):
+    r = fly(flights, "signed")
+    s = json.loads((flights[0] / "signed" / "G" / "summary.json").read_text())
+    assert r.gcs_code == 0, events_log(flights, "signed")[-3000:]
     assert r.completed and r.details["truth"]["max_bound_ratio"] < 1.0 and r.contacts == 0
     rej = s["rejected"]
     assert rej["signing_unsigned"] > 50 and rej["signing_bad_signature"] > 50  # the intruder's MANUAL_CONTROL
