@@ -680,10 +680,11 @@ class Mission:
         stale = self.scenario.safety.stale_telemetry_s
         if silent_s > stale:
             ages = [max(age, silent_s) for age in ages]
-        # between stale/2 and stale, a vehicle counts as silent only once most of the others have
-        # delivered CONFIRM_SILENT_POSITIONS positions since its last one: after a stall, a simulator
-        # at --speedup K resumes vehicle by vehicle, and a few ms of wall skew are K times more in
-        # vehicle time; a vehicle that really went silent is confirmed within 0.25 s at 20 Hz
+        # beyond stale/2, a vehicle counts as silent only once most of the others have delivered
+        # CONFIRM_SILENT_POSITIONS positions since its last one: after a stall, a simulator at
+        # --speedup K resumes vehicle by vehicle, and a few ms of wall skew are K times more in
+        # vehicle time (after a stall of 1/K s, beyond stale itself); a vehicle that really went
+        # silent is confirmed within 0.25 s at 20 Hz. A silent fleet is not waited for.
         counts = [v.positions_received for v in self.vehicles]
         if len(self._pos_seen) != len(counts):
             self._pos_seen = [-1] * len(counts)
@@ -694,7 +695,7 @@ class Mission:
                 self._pos_snap[k] = list(counts)
         if len(counts) > 1:
             for k, age in enumerate(ages):
-                if stale / 2 < age <= stale:
+                if stale / 2 < age and (age <= stale or silent_s <= stale):
                     fresh = sorted(counts[j] - self._pos_snap[k][j] for j in range(len(counts)) if j != k)
                     if fresh[len(fresh) // 2] < CONFIRM_SILENT_POSITIONS:
                         ages[k] = stale / 2

@@ -515,3 +515,31 @@ def test_wait_until_times_out_in_vehicle_time():
 
     asyncio.run(main())
     assert len(calls) == 5  # checked at 0.5, 1.0, 1.5, 2.0 and 2.5 vehicle seconds
+
+
+def test_position_ages_wait_for_the_fleet_before_calling_one_vehicle_lost():
+    """After a short stall at speed-up 8, the first vehicle read looks 1.1 s ahead of the rest:
+    none of them is lost until the others have delivered positions without it."""
+    import time
+    import types
+
+    from gcs.mission import CONFIRM_SILENT_POSITIONS, Mission
+
+    now = time.monotonic()
+    vs = [types.SimpleNamespace(last_wall={"GLOBAL_POSITION_INT": now}, positions_received=10,
+                                clock=types.SimpleNamespace(rate=8.0)) for _ in range(5)]
+    m = types.SimpleNamespace(vehicles=vs, _pos_seen=[], _pos_snap=[], scenario=types.SimpleNamespace(
+        vehicles=types.SimpleNamespace(position_source="global"),
+        safety=types.SimpleNamespace(stale_telemetry_s=1.0)))
+    assert Mission.position_ages(m) == [0.0] * 5
+    for k, v in enumerate(vs):  # a 0.14 s stall; vehicle 5 is read first when it ends
+        v.last_wall["GLOBAL_POSITION_INT"] = now + (0.14 if k == 4 else 0.0)
+    vs[4].positions_received += 1
+    ages = Mission.position_ages(m)
+    assert max(ages) <= 0.5  # 0.14 s x 8 = 1.12 s of vehicle time, but not confirmed by the fleet
+    # vehicle 1 really went silent: the others deliver CONFIRM_SILENT_POSITIONS positions without it
+    for v in vs[1:]:
+        v.positions_received += CONFIRM_SILENT_POSITIONS
+        v.last_wall["GLOBAL_POSITION_INT"] = now + 0.2
+    ages = Mission.position_ages(m)
+    assert ages[0] == pytest.approx(0.2 * 8.0) and max(ages[1:]) == 0.0
