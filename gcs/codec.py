@@ -1,15 +1,17 @@
 """A fast MAVLink 2 codec for whole datagrams, producing and taking pymavlink's own message objects.
 
-pymavlink's parser walks a byte buffer through several copies and method calls per frame (about
-7 us a message on this machine); at 200 vehicles x 50 Hz x 2 messages that alone is a quarter of
-a core. A UDP datagram always holds whole frames, so it can be cut up directly: header fields by
-index, the CRC with ``fastcrc`` (already pymavlink's own CRC backend), the payload with the message
-class's ``struct`` unpacker, and the message object filled in one dict assignment (about 1.5 us).
+pymavlink's parser walks a byte buffer through several copies and method calls per frame (6.5 to
+10 us a message on this machine); at 200 vehicles x 50 Hz x 2 messages that alone is a quarter of a
+core. A UDP datagram always holds whole frames, so it can be cut up directly: header fields by index,
+the CRC with ``fastcrc`` (already pymavlink's own CRC backend), the payload with the message class's
+``struct`` unpacker, and the message object filled in one dict assignment (1.2 to 1.8 us a message as
+value tuples, 2.7 to 4.7 us as objects; see ``benchmarks/bench_gcs_io.py``).
 
 The fast path takes only what it decodes exactly as pymavlink would: unsigned MAVLink 2 frames of
 message types without array or string fields (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, COMMAND_ACK,
-...). Anything else in the datagram (MAVLink 1, a signed frame, a STATUSTEXT, an unknown id,
-garbage) goes to the link's pymavlink codec from that byte on, so its behaviour (BAD_DATA, signing
+...). A whole frame of another type (STATUSTEXT, PARAM_VALUE, an unknown id) is handed to the link's
+pymavlink codec on its own; anything that is not a well-formed frame of ours (MAVLink 1, a signed
+frame, a bad CRC, garbage) goes to pymavlink from that byte on, so its behaviour (BAD_DATA, signing
 checks, MAVLink_unknown) is pymavlink's. A frame cut off by the end of the datagram is counted as
 BAD_DATA and never glued to the next datagram.
 """
