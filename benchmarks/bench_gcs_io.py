@@ -59,6 +59,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from formation.bench import cpu_pressure_us  # noqa: E402 - after the path
+
 PORT_BLOCK = 30000  # trial slot s: ground station on PORT_BLOCK + 250 s + i, vehicles' socket on + 240
 SLOTS = 7
 ORIGIN = (47.397742, 8.545594, 488.0)
@@ -96,15 +98,6 @@ def _kernel_drops(ports: set[int]) -> int:
     except (OSError, ValueError, IndexError):
         return -1
     return drops
-
-
-def _cpu_pressure_us() -> int | None:
-    """Linux PSI: total microseconds some runnable task waited for a CPU (other load on the machine)."""
-    try:
-        with open("/proc/pressure/cpu") as f:
-            return int(f.readline().split("total=")[1])
-    except (OSError, IndexError, ValueError):
-        return None
 
 
 def _formation(n: int) -> np.ndarray:
@@ -651,7 +644,7 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
     gcs = ctx.Process(target=target, args=(n, slot, ready, gcs_child, profile), daemon=True)
     veh = ctx.Process(target=_vehicles, args=(n, slot, hz, seconds, veh_child), daemon=True)
     gcs.start()
-    psi0 = _cpu_pressure_us()
+    psi0 = cpu_pressure_us()
     t_psi = time.perf_counter()
     try:
         if not ready.wait(60):
@@ -679,7 +672,7 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
             if p.is_alive():
                 p.terminate()
                 p.join(2)
-    psi1 = _cpu_pressure_us()
+    psi1 = cpu_pressure_us()
     pressure = (psi1 - psi0) / 1e6 / (time.perf_counter() - t_psi) if psi0 is not None and psi1 is not None else None
     sent, received = sum(v["sent"]), sum(g["received"])
     lat = np.array(v["latency_s"]) * 1e3

@@ -214,7 +214,7 @@ def _print_targets(tg: list[dict]) -> None:
         print(f"  {state:>8}  {t['target']}: {t['figure']}")
 
 
-def _cpu_pressure_us() -> int | None:
+def cpu_pressure_us() -> int | None:
     """Linux PSI: total microseconds some runnable task waited for a CPU (None when unavailable)."""
     try:
         with open("/proc/pressure/cpu") as f:
@@ -243,10 +243,10 @@ def run(args: argparse.Namespace) -> int:
     pressure: dict[str, float] = {}
     for area in areas:
         print()
-        t0, p0 = time.perf_counter(), _cpu_pressure_us()
+        t0, p0 = time.perf_counter(), cpu_pressure_us()
         rows += fns[area](args.quick)
         wall[area] = time.perf_counter() - t0
-        p1 = _cpu_pressure_us()
+        p1 = cpu_pressure_us()
         if p0 is not None and p1 is not None:
             pressure[area] = (p1 - p0) / 1e6 / wall[area]
         sys.stdout.flush()
