@@ -26,13 +26,15 @@ import socket
 import termios
 import time
 import weakref
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.codec import decode_datagram, encode, pack_payload, to_message
+from gcs import telemetry
+from gcs.codec import FAST, decode_datagram, encode, pack_payload, to_message
 
 log = logging.getLogger("gcs.links")
 
@@ -196,9 +198,10 @@ class Link:
         # on_fields(link, msgid, src_system, src_component, seq, values) -> taken (False: on_message)
         self.on_fields: Callable[[Link, int, int, int, int, tuple], bool] | None = None
         self.field_ids: frozenset[int] = frozenset()
-        self.tlog = tlog
-        self.rx_messages = 0
-        self.rx_bytes = 0
+        self._tlog = tlog
+        self._fast_lane = False
+        self._rx_messages = 0  # decoded here; the receive kernel's count is added (rx_messages)
+        self._rx_bytes = 0
         self.rx_bad = 0
         self.tx_messages = 0
         self.tx_dropped = 0  # no peer yet (udpin before the first packet) or write failure
@@ -217,6 +220,68 @@ class Link:
     def __repr__(self) -> str:
         return f"Link({self.url})"
 
+    # -- the compiled fast lane (gcs.telemetry) --------------------------------------------------
+    def _lane(self) -> tuple[telemetry.FastLane, int] | None:
+        t = self._transport
+        if isinstance(t, _UdpSocket) and t._hub is not None and not t.closed:
+            return t._hub.lane, t.fd
+        return None
+
+    def fleet_table(self) -> telemetry.FleetTable | None:
+        """The table the receive kernel of this link's socket fills (None: no kernel reads this link)."""
+        lane = self._lane()
+        return lane[0].table if lane is not None else None
+
+    @property
+    def fast_lane(self) -> bool:
+        """Whether the receive kernel may apply this link's hot telemetry itself (only to the vehicles
+        routed with :meth:`route_vehicle`; never on a signed link, whose signatures pymavlink checks)."""
+        return self._fast_lane
+
+    @fast_lane.setter
+    def fast_lane(self, on: bool) -> None:
+        self._fast_lane = bool(on) and self.mav.signing.secret_key is None
+        lane = self._lane()
+        if lane is not None:
+            lane[0].set_flag(lane[1], telemetry.FD_FAST, self._fast_lane)
+
+    def route_vehicle(self, sysid: int, row: int | None) -> None:
+        """Let the kernel apply ``sysid``'s hot telemetry on this link to ``row`` of :meth:`fleet_table`
+        (None: no longer)."""
+        lane = self._lane()
+        if lane is not None:
+            lane[0].slot_of[lane[1], sysid & 0xFF] = -1 if row is None else row
+
+    @property
+    def tlog(self) -> Any:
+        return self._tlog
+
+    @tlog.setter
+    def tlog(self, value: Any) -> None:
+        self._tlog = value
+        lane = self._lane()
+        if lane is not None:
+            lane[0].set_flag(lane[1], telemetry.FD_TLOG, value is not None)
+
+    @property
+    def rx_messages(self) -> int:
+        lane = self._lane()
+        return self._rx_messages + (int(lane[0].rx[lane[1], 0]) if lane is not None else 0)
+
+    @property
+    def rx_bytes(self) -> int:
+        lane = self._lane()
+        return self._rx_bytes + (int(lane[0].rx[lane[1], 1]) if lane is not None else 0)
+
+    def _single_peer(self) -> tuple[str, int] | None:
+        """The one address every system on this link talks from (None: none yet, or several)."""
+        if self.address.kind == "udpout":  # a connected socket hears only its peer
+            return self.address.host, self.address.port
+        peer = self._peer
+        if peer is None or any(a != peer for a in self._peer_of.values()):
+            return None
+        return peer
+
     # -- receive ------------------------------------------------------------------------------
     def feed(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
         """Decode received bytes and dispatch every complete message (``addr``: UDP source).
@@ -225,7 +290,7 @@ class Link:
         (the same pymavlink objects at a third of the cost, and the ids in ``field_ids`` as value tuples
         for ``on_fields``; a frame cut off at its end is dropped as BAD_DATA, never glued to the next
         datagram). Byte streams (TCP, serial) and signed links go through pymavlink's parser."""
-        self.rx_bytes += len(data)
+        self._rx_bytes += len(data)
         try:
             if self._datagrams and self.mav.signing.secret_key is None:
                 msgs = decode_datagram(self.mav, data, self.field_ids if self.on_fields is not None else frozenset())
@@ -251,7 +316,7 @@ class Link:
                 # pymavlink returns unknown message ids before it checks the signature: unverifiable
                 self.rx_unverifiable += 1
                 continue
-            self.rx_messages += 1
+            self._rx_messages += 1
             if addr is not None:
                 self._peer_of[msg.get_srcSystem()] = addr
             if self.tlog is not None:
@@ -272,7 +337,7 @@ class Link:
         except Exception:
             self.handler_errors += 1
             log.exception("%s: handler failed on message id %d", self.url, msgid)
-        self.rx_messages += 1
+        self._rx_messages += 1
         if addr is not None:
             self._peer_of[src] = addr
         if self.tlog is not None:
@@ -295,6 +360,22 @@ class Link:
         self.mav.total_packets_sent += 1
         self.send_raw(buf, target)
         return buf
+
+    def _fast_destination(self, target: int) -> tuple[int, int, int] | None:
+        """(fd, ipv4, port; 0 for a connected socket) that :func:`send_payloads` may send a frame for
+        ``target`` to in its compiled loop, or None: this link sends it itself (:meth:`send_payload`)."""
+        lane = self._lane()
+        if lane is None or self.closed or self.mav.signing.sign_outgoing:
+            return None
+        if self.address.kind == "udpout":
+            return lane[1], 0, 0
+        addr = self._peer_of.get(target) if target else None
+        if addr is None:
+            if self._peer is None or not (target or len(self._peer_of) <= 1):
+                return None  # no peer yet (dropped and counted there), or a broadcast to several
+            addr = self._peer
+        ip = _ipv4_cached(addr[0])
+        return None if ip is None else (lane[1], ip, addr[1])
 
     def send_raw(self, buf: bytes, target: int | None = None) -> None:
         """Send already-packed bytes (used to relay other systems' messages unchanged).
@@ -413,6 +494,58 @@ class Link:
                 "handler_errors": self.handler_errors}
 
 
+_IPV4: dict[str, int | None] = {}
+
+
+def _ipv4_cached(host: str) -> int | None:
+    ip = _IPV4.get(host, -1)
+    if ip == -1:
+        ip = _IPV4[host] = telemetry.ipv4(host)
+    return ip
+
+
+def send_payloads(links: Sequence[Link], msgid: int, payloads: Sequence[bytes], targets: Sequence[int]) -> None:
+    """``links[k].send_payload(msgid, payloads[k], targets[k])`` for every k, as one compiled loop of
+    ``sendto`` calls for the unsigned UDP links (the payloads: one message type, wire order). At 200
+    vehicles a control tick's setpoints cost 2 ms sent one by one from Python, most of it not in the
+    system calls."""
+    spec = FAST[msgid]
+    rows: list[int] = []
+    dest: list[tuple[int, int, int]] = []
+    seqs: list[int] = []
+    for k, link in enumerate(links):
+        d = link._fast_destination(targets[k]) if isinstance(link, Link) else None
+        if d is None:
+            link.send_payload(msgid, payloads[k], targets[k])
+            continue
+        mav = link.mav
+        rows.append(k)
+        dest.append(d)
+        seqs.append(mav.seq)
+        mav.seq = (mav.seq + 1) % 256
+        mav.total_packets_sent += 1
+    if not rows:
+        return
+    m = len(rows)
+    d = np.array(dest, dtype=np.int64).reshape(m, 3)
+    body = np.frombuffer(bytearray(b"".join(payloads[k] for k in rows)), dtype=np.uint8).reshape(m, spec.size)
+    ids = np.array([(links[k].mav.srcSystem, links[k].mav.srcComponent) for k in rows], dtype=np.int64)
+    frames = np.zeros((m, spec.size + 12), dtype=np.uint8)
+    lengths = np.zeros(m, dtype=np.int64)
+    results = np.zeros(m, dtype=np.int64)
+    d, ids = d.T.copy(), ids.T.copy()  # contiguous rows: the argument types the kernel was compiled for
+    telemetry.send_frames(d[0], d[1], d[2], np.array(seqs, dtype=np.int64), ids[0], ids[1], msgid,
+                          spec.extra[0], body, frames, lengths, results)
+    for j, k in enumerate(rows):
+        link = links[k]
+        if results[j] < 0:
+            link.tx_dropped += 1
+            continue
+        link.tx_messages += 1
+        if link.tlog is not None:
+            link.tlog.write(frames[j, :lengths[j]].tobytes())
+
+
 class _Datagram(asyncio.DatagramProtocol):
     def __init__(self, link: Link) -> None:
         self.link = link
@@ -432,11 +565,12 @@ class _Datagram(asyncio.DatagramProtocol):
 class _UdpHub:
     """Every UDP link of one event loop behind a single epoll descriptor (Linux).
 
-    The event loop wakes up once for all the sockets that have data, and each round reads one
-    datagram from every ready socket (vehicles are served in turn), until none has data: after a
-    pause of the ground station every vehicle's backlog is decoded before the next control tick
-    runs, and no read ends in an exception (a loop callback per socket and wake-up, with a read that
-    fails to end its drain, cost about 3 us more a datagram at 200 vehicles)."""
+    The event loop wakes up once for all the sockets that have data, and the receive kernel
+    (:func:`gcs.telemetry.ingest`) reads one datagram from every ready socket per round (vehicles
+    are served in turn) until none has data: after a pause of the ground station every vehicle's
+    backlog is taken in before the next control tick runs. The kernel applies the hot telemetry of
+    routed vehicles to the fleet table itself; every other datagram it hands back, in arrival order,
+    to its link's ``feed``. ``listeners`` run after each batch (see :func:`after_receive`)."""
 
     ROUNDS_MAX = 4096  # a flood cannot keep the loop from its timers for longer than this many rounds
     _hubs: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, _UdpHub] = weakref.WeakKeyDictionary()
@@ -445,6 +579,8 @@ class _UdpHub:
         self._loop_ref = weakref.ref(loop)  # the hub lives as long as its loop, never longer
         self._epoll = select.epoll()
         self._by_fd: dict[int, _UdpSocket] = {}
+        self.lane = telemetry.FastLane()
+        self.listeners: list[Callable[[], None]] = []
         loop.add_reader(self._epoll.fileno(), self._ready)
 
     @classmethod
@@ -455,14 +591,21 @@ class _UdpHub:
         return hub
 
     def add(self, us: _UdpSocket) -> None:
-        fd = us.sock.fileno()
+        fd = us.fd
         self._by_fd[fd] = us
+        self.lane.add(fd)
+        link = us.link
+        self.lane.set_flag(fd, telemetry.FD_FAST, link.fast_lane)
+        self.lane.set_flag(fd, telemetry.FD_TLOG, link.tlog is not None)
         self._epoll.register(fd, select.EPOLLIN)
 
     def remove(self, us: _UdpSocket) -> None:
-        fd = us.sock.fileno()
+        fd = us.fd
         if self._by_fd.pop(fd, None) is not None:
             self._epoll.unregister(fd)
+            messages, nbytes = self.lane.remove(fd)  # the number may be reused: keep the counts on the link
+            us.link._rx_messages += messages
+            us.link._rx_bytes += nbytes
         if not self._by_fd:
             loop = self._loop_ref()
             if loop is not None:
@@ -472,15 +615,40 @@ class _UdpHub:
             self._epoll.close()
 
     def _ready(self) -> None:
-        poll, by_fd = self._epoll.poll, self._by_fd
-        for _ in range(self.ROUNDS_MAX):
-            events = poll(0)
-            if not events:
-                return
-            for fd, _mask in events:
+        lane, by_fd, epfd = self.lane, self._by_fd, self._epoll.fileno()
+        rounds_left = self.ROUNDS_MAX
+        while rounds_left > 0:
+            n_slow, n_tlog, rounds, done = lane.run(epfd, rounds_left)
+            rounds_left -= max(rounds, 1)
+            for k in range(n_tlog):  # first: each socket's fast datagrams came before its slow ones
+                fd, frame = lane.tlog_frame(k)
+                us = by_fd.get(fd)
+                if us is not None and us.link.tlog is not None:
+                    us.link.tlog.write(frame)
+            for k in range(n_slow):
+                fd, data, addr = lane.slow_datagram(k)
                 us = by_fd.get(fd)
                 if us is not None:
-                    us.read_one()
+                    us._proto.datagram_received(data, addr)
+                    if fd in by_fd:  # the handler may have closed it
+                        lane.set_peer(fd, us.link._single_peer())
+            if done:
+                break
+        for listener in list(self.listeners):
+            try:
+                listener()
+            except Exception:
+                log.exception("receive listener failed")
+
+
+def after_receive(callback: Callable[[], None]) -> Callable[[], None]:
+    """Call ``callback()`` after every batch of datagrams the running loop's UDP links take in (once the
+    hot telemetry is in the vehicles' state); returns the function that stops it. Linux (epoll) only."""
+    if not hasattr(select, "epoll"):
+        raise RuntimeError("after_receive needs epoll (Linux)")
+    hub = _UdpHub.of(asyncio.get_running_loop())
+    hub.listeners.append(callback)
+    return lambda: callback in hub.listeners and hub.listeners.remove(callback)
 
 
 class _UdpSocket:
@@ -491,7 +659,9 @@ class _UdpSocket:
 
     def __init__(self, sock: socket.socket, link: Link) -> None:
         self.sock = sock
+        self.fd = sock.fileno()
         self.link = link
+        self.closed = False
         self._proto = _Datagram(link)
         self._loop = asyncio.get_running_loop()
         self._hub: _UdpHub | None = None
@@ -532,6 +702,7 @@ class _UdpSocket:
                 self._loop.remove_reader(self.sock.fileno())
         except (ValueError, RuntimeError, OSError):
             pass
+        self.closed = True
         self.sock.close()
 
 

@@ -40,11 +40,12 @@ import numpy as np
 from control.frames import world_to_heading_frd
 from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, wait_until
 from gcs.commands import CommandError
+from gcs.links import send_payloads
 from gcs.loop import Pacer, goto_velocity
 from gcs.rundir import RunDir, StatusLine
 from gcs.station import GroundStation, StartupError
 from gcs.supervisor import Level, Supervisor, VehicleHealth
-from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions
+from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
 
 log = logging.getLogger("gcs.mission")
 
@@ -566,7 +567,7 @@ class Mission:
         # a command holds for one tick (zero-order hold): predict to the middle of its interval
         p = self.positions(self.opt.predict_ahead_ticks * dt if self.pacer is None else
                            self.opt.predict_ahead_ticks * self.pacer.dt_s)
-        yaws = np.array([v.yaw_ned_rad if v.yaw_ned_rad is not None else np.nan for v in vs])
+        yaws = fleet_yaws(vs)
         mode = self.stream_mode
         out = None
         v_enu: np.ndarray | None = None
@@ -600,9 +601,9 @@ class Mission:
         if v_enu is not None:
             self._record_commands(t, v_enu)
             frd = world_to_heading_frd(v_enu, yaws).tolist()
-            for v, a, row in zip(vs, self.adapters, frd, strict=True):
-                tb = int(v.clock.now_s() * 1000)
-                v.link.send_payload(SETPOINT_MSG_ID, a.velocity_payload(v, row, tb), v.sysid)
+            payloads = [a.velocity_payload(v, row, int(v.clock.now_s() * 1000))
+                        for v, a, row in zip(vs, self.adapters, frd, strict=True)]
+            send_payloads([v.link for v in vs], SETPOINT_MSG_ID, payloads, [v.sysid for v in vs])
         self._log_row(t, p)
         if self.supervise:
             self._supervise(p, out)

@@ -77,6 +77,7 @@ class GroundStation:
         link.on_message = self._on_vehicle_message
         link.on_fields = self._on_vehicle_fields
         link.field_ids = FIELD_MESSAGE_IDS
+        link.fast_lane = not self.forwarder.links  # a forward link relays message objects
         return link
 
     async def open_joystick(self, url: str) -> None:
@@ -87,6 +88,8 @@ class GroundStation:
         link = await open_link(url, self.gcs_sysid, self.forwarder.on_message, self.tlog, key=self.key,
                                link_id=self._link_id())
         self.forwarder.add(link)
+        for vehicle_link in self.links:
+            vehicle_link.fast_lane = False
 
     def link_stats(self) -> dict[str, dict[str, int]]:
         return {link.url: link.stats() for link in self.links + self.joystick_links + self.forwarder.links}
@@ -194,6 +197,9 @@ class GroundStation:
                 offset = np.asarray(self.local_offsets[self.system_ids.index(src)], dtype=float)
             v = VehicleState(src, link, self.plane, offset)
             self.by_sysid[src] = v
+            table, row = v.fleet_row
+            if table is link.fleet_table():  # from now on the receive kernel applies its hot telemetry
+                link.route_vehicle(src, row)
             self.event(f"vehicle {src} found on {link.url} (autopilot {msg.autopilot}, type {msg.type})")
         elif v.link is not link:
             self.duplicate_packets += 1

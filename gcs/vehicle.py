@@ -9,6 +9,11 @@ Yaw comes from ATTITUDE (NED, radians from north, clockwise), armed and mode fro
 Every message updates the vehicle's own clock (``time_boot_ms``): the ground station paces its
 control loop and its mission timeouts by that clock, never by packet arrival.
 
+The hot state (position, velocity, attitude, sequence-number loss, refusal counts and the clock) is
+a row of a :class:`gcs.telemetry.FleetTable`, which the ground station's receive kernel updates
+directly from the datagrams; :class:`VehicleState` reads it through properties, and applies what
+reaches it in Python with the same compiled update (:func:`gcs.telemetry.apply`).
+
 Hostile or corrupted values never reach the control law: a message with a non-finite float or an
 out-of-range field (:func:`invalid_reason`: latitude beyond +-90 deg, an altitude outside -1..100 km,
 a speed above 100 m/s, a local position beyond 100 km, an attitude angle beyond +-2 pi, ...) is
@@ -29,6 +34,8 @@ from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs import telemetry
 
 WGS84_A_M = 6378137.0
 WGS84_E2 = 6.69437999014e-3
@@ -58,29 +65,24 @@ class TangentPlane:
         return m, n
 
     @cached_property
-    def _metres_per_degree(self) -> tuple[float, float]:
+    def metres_per_degree(self) -> tuple[float, float]:
         """(east per degree of longitude, north per degree of latitude): every position costs two products."""
         m, n = self.radii_m
         return math.radians(1.0) * n * math.cos(math.radians(self.lat0_deg)), math.radians(1.0) * m
 
     def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        east, north = self._metres_per_degree
+        east, north = self.metres_per_degree
         return np.array(((lon_deg - self.lon0_deg) * east, (lat_deg - self.lat0_deg) * north, alt_m - self.alt0_m))
 
     def to_geodetic(self, enu: np.ndarray) -> tuple[float, float, float]:
-        east, north = self._metres_per_degree
+        east, north = self.metres_per_degree
         return self.lat0_deg + enu[1] / north, self.lon0_deg + enu[0] / east, self.alt0_m + enu[2]
 
 
 MAX_PREDICT_S = 0.2  # a position is extrapolated with its velocity at most this far
 
 
-MAX_ABS_ALT_MM = 100_000_000  # 100 km
-MIN_ALT_MM = -1_000_000  # -1 km (AMSL: the Dead Sea is at -430 m)
-MAX_SPEED_CM_S = 10_000  # 100 m/s
-MAX_LOCAL_M = 100_000.0  # 100 km from the EKF origin
-MAX_SPEED_M_S = 100.0
-LOSS_WINDOW_PACKETS = 200  # sequence-number loss estimate over this many arrivals
+LOSS_WINDOW_PACKETS = telemetry.LOSS_WINDOW_PACKETS  # sequence-number loss estimate over this many arrivals
 
 
 def _finite(*xs: Any) -> bool:
@@ -90,37 +92,37 @@ def _finite(*xs: Any) -> bool:
         return False
 
 
-# The hot telemetry is checked and applied as value tuples in the message's field order (what
-# gcs.codec decodes without building a message object): (time_boot_ms, lat, lon, alt, relative_alt,
-# vx, vy, vz, hdg), (time_boot_ms, x, y, z, vx, vy, vz) and (time_boot_ms, roll, pitch, yaw, rollspeed,
-# pitchspeed, yawspeed).
-def _check_global_position(f: tuple) -> str | None:
-    _, lat, lon, alt, rel, vx, vy, vz = f[:8]
-    if not -900_000_000 <= lat <= 900_000_000 or not -1_800_000_000 <= lon <= 1_800_000_000:
-        return f"lat/lon out of range ({lat}, {lon})"
-    if not MIN_ALT_MM <= alt <= MAX_ABS_ALT_MM or not -MAX_ABS_ALT_MM <= rel <= MAX_ABS_ALT_MM:
-        return f"altitude out of range ({alt}, {rel} mm)"
-    if max(abs(vx), abs(vy), abs(vz)) > MAX_SPEED_CM_S:
-        return f"velocity out of range ({vx}, {vy}, {vz} cm/s)"
-    return None
+# The hot telemetry is checked (gcs.telemetry.check) and applied as values in the message's field
+# order (what gcs.codec decodes without building a message object): (time_boot_ms, lat, lon, alt,
+# relative_alt, vx, vy, vz, hdg), (time_boot_ms, x, y, z, vx, vy, vz) and (time_boot_ms, roll, pitch,
+# yaw, rollspeed, pitchspeed, yawspeed).
+_REASONS = {
+    telemetry.BAD_LATLON: "lat/lon out of range ({1:.0f}, {2:.0f})",
+    telemetry.BAD_ALT: "altitude out of range ({3:.0f}, {4:.0f} mm)",
+    telemetry.BAD_SPEED: "velocity out of range ({5:.0f}, {6:.0f}, {7:.0f} cm/s)",
+    telemetry.NONFINITE_LOCAL: "non-finite position or velocity",
+    telemetry.BAD_LOCAL: "position or velocity out of range",
+    telemetry.NONFINITE_ATT: "non-finite attitude",
+    telemetry.BAD_ANGLE: "attitude angle beyond +-2 pi",
+}
 
 
-def _check_local_position(f: tuple) -> str | None:
-    _, x, y, z, vx, vy, vz = f
-    if not _finite(x, y, z, vx, vy, vz):
-        return "non-finite position or velocity"
-    if max(abs(x), abs(y), abs(z)) > MAX_LOCAL_M or max(abs(vx), abs(vy), abs(vz)) > MAX_SPEED_M_S:
-        return "position or velocity out of range"
-    return None
+def _hot_values(values: Any, msgid: int) -> np.ndarray:
+    """The float64 values gcs.telemetry takes; a value that is no number becomes NaN (refused)."""
+    try:
+        return telemetry.values_array(values)
+    except ValueError:
+        return np.full(9 if msgid == telemetry.MSG_GLOBAL_POSITION_INT else 7, np.nan)
 
 
-def _check_attitude(f: tuple) -> str | None:
-    _, roll, pitch, yaw, p, q, r = f
-    if not _finite(roll, pitch, yaw, p, q, r):
-        return "non-finite attitude"
-    if max(abs(roll), abs(pitch), abs(yaw)) > 2 * math.pi + 1e-6:
-        return "attitude angle beyond +-2 pi"
-    return None
+def _hot_reason(msgid: int, values: Any) -> str | None:
+    v = _hot_values(values, msgid)
+    code = telemetry.check(msgid, v)
+    if code == telemetry.OK:
+        return None
+    if code in (telemetry.BAD_LATLON, telemetry.BAD_ALT, telemetry.BAD_SPEED) and not np.all(np.isfinite(v[:8])):
+        return "non-finite position"
+    return _REASONS[code].format(*v)
 
 
 def _check_gps_raw(msg: Any) -> str | None:
@@ -138,7 +140,7 @@ def invalid_reason(msg: Any) -> str | None:
     """Why a telemetry message is unusable (None: fine). Only the types the ground station reads."""
     hot = _FIELD_TYPES.get(msg.get_type())
     if hot is not None:
-        return hot.check(hot.values(msg))
+        return _hot_reason(hot.msgid, hot.values(msg))
     check = _CHECKS.get(msg.get_type())
     return check(msg) if check is not None else None
 
@@ -152,108 +154,69 @@ class VehicleClock:
     the window (the largest ``vehicle_s - rate * wall_s``) so that network jitter does not make the
     clock run ahead. Both are kept up to date in O(1) per sample (running sums for the slope, a
     sliding maximum for the offset): a ground station adds a sample for every stamped message of
-    every vehicle, and a refit over the whole window each time cost 4 us a message.
+    every vehicle, and a refit over the whole window each time cost 4 us a message. The state is a
+    row of the vehicle's :class:`gcs.telemetry.FleetTable` (or of a table of the clock's own when
+    none is given), updated by :func:`gcs.telemetry.clock_add`, which the receive kernel calls too.
     """
 
-    FIT_PERIOD_S = 0.2
-    # the sliding maximum is rebuilt when the rate has moved enough to put the offset up to this much below the
-    # exact window maximum (rate change x window); at 30 ms of arrival jitter that is a rebuild every few seconds
-    REKEY_S = 5e-3
+    FIT_PERIOD_S = telemetry.FIT_PERIOD_S
+    REKEY_S = telemetry.REKEY_S
 
-    def __init__(self, window_s: float = 6.0, max_samples: int = 400) -> None:
-        self.window_s = window_s
-        self.max_samples = max_samples
-        self._samples: deque[tuple[float, float]] = deque()  # (wall_s, vehicle_s)
-        # candidates for the window's least-delayed sample: (wall_s, vehicle_s, key), keys decreasing,
-        # key = vehicle_s - _key_rate * wall_s
-        self._peaks: deque[tuple[float, float, float]] = deque()
-        self._key_rate = 1.0
-        self.rate = 1.0
-        self._offset = 0.0
-        self.resets = 0
-        self._fit_at = -math.inf
-        self._mean_w = self._mean_v = self._c_ww = self._c_wv = 0.0  # Welford sums over _samples
+    def __init__(self, window_s: float = 6.0, max_samples: int = 400,
+                 table: telemetry.FleetTable | None = None, row: int | None = None) -> None:
+        if table is None:
+            table = telemetry.FleetTable(1, window_s, max_samples)
+            row = table.allocate()
+        elif row is None:
+            raise ValueError("a VehicleClock on a shared table needs its row")
+        self._table = table
+        self._row = row
+
+    @property
+    def window_s(self) -> float:
+        return self._table.window_s
+
+    @property
+    def max_samples(self) -> int:
+        return self._table.max_samples
 
     @property
     def valid(self) -> bool:
-        return bool(self._samples)
+        return bool(self._table.i[self._row, telemetry.S_N])
 
     @property
     def latest_s(self) -> float:
-        return self._samples[-1][1] if self._samples else 0.0
+        t, r = self._table, self._row
+        n = t.i[r, telemetry.S_N]
+        return float(t.samples[r, (t.i[r, telemetry.S_HEAD] + n - 1) % t.samples.shape[1], 1]) if n else 0.0
+
+    @property
+    def rate(self) -> float:
+        return float(self._table.f[self._row, telemetry.RATE])
+
+    @property
+    def _offset(self) -> float:
+        return float(self._table.f[self._row, telemetry.OFFSET])
+
+    @property
+    def resets(self) -> int:
+        return int(self._table.i[self._row, telemetry.RESETS])
+
+    @property
+    def _samples(self) -> list[tuple[float, float]]:
+        """(wall_s, vehicle_s) in the window, oldest first."""
+        return self._table.clock_samples(self._row)
 
     def add(self, time_boot_ms: int, wall_s: float) -> None:
-        t = time_boot_ms / 1000.0
-        samples = self._samples
-        if samples:
-            last = samples[-1][1]
-            if t + 1.0 < last:
-                self._clear()  # the vehicle rebooted
-                self.resets += 1
-            elif t <= last:
-                return  # reordered packet, or a second message of the same instant (adds nothing)
-        self._push(wall_s, t)
-        cutoff = wall_s - self.window_s
-        while len(samples) > 2 and (samples[0][0] < cutoff or len(samples) > self.max_samples):
-            self._pop()
-        if wall_s - self._fit_at > self.FIT_PERIOD_S or len(samples) < 20:
-            self._fit_rate()
-            self._fit_at = wall_s
-        peaks = self._peaks
-        key = t - self._key_rate * wall_s
-        while peaks and peaks[-1][2] <= key:
-            peaks.pop()
-        peaks.append((wall_s, t, key))
-        first_wall = samples[0][0]
-        while peaks[0][0] < first_wall:
-            peaks.popleft()
-        w, v, _ = peaks[0]
-        self._offset = v - self.rate * w
-
-    def _clear(self) -> None:
-        self._samples.clear()
-        self._peaks.clear()
-        self._mean_w = self._mean_v = self._c_ww = self._c_wv = 0.0
-
-    def _push(self, w: float, v: float) -> None:
-        self._samples.append((w, v))
-        n = len(self._samples)
-        dw = w - self._mean_w
-        self._mean_w += dw / n
-        self._mean_v += (v - self._mean_v) / n
-        self._c_wv += dw * (v - self._mean_v)
-        self._c_ww += dw * (w - self._mean_w)
-
-    def _pop(self) -> None:
-        w, v = self._samples.popleft()
-        n = len(self._samples)  # after the removal
-        mean_w = self._mean_w - (w - self._mean_w) / n
-        mean_v = self._mean_v - (v - self._mean_v) / n
-        self._c_wv -= (w - mean_w) * (v - self._mean_v)
-        self._c_ww -= (w - mean_w) * (w - self._mean_w)
-        self._mean_w, self._mean_v = mean_w, mean_v
-
-    def _fit_rate(self) -> None:
-        s = self._samples
-        if len(s) >= 5 and s[-1][0] - s[0][0] > 0.5 and self._c_ww > 0.0:
-            a = self._c_wv / self._c_ww
-            if 0.01 < a < 1000.0:
-                self.rate = a
-        if abs(self.rate - self._key_rate) * self.window_s > self.REKEY_S:  # start-up or a new speed-up
-            self._key_rate = self.rate
-            self._peaks.clear()
-            for w, v in s:
-                key = v - self.rate * w
-                while self._peaks and self._peaks[-1][2] <= key:
-                    self._peaks.pop()
-                self._peaks.append((w, v, key))
+        self._table.clock_add(self._row, time_boot_ms, wall_s)
 
     def now_s(self, wall_s: float | None = None) -> float:
         """Estimated vehicle time (s since boot) at ``wall_s`` (default: now)."""
-        if not self._samples:
+        t, r = self._table, self._row
+        if not t.i[r, telemetry.S_N]:
             return 0.0
         wall = time.monotonic() if wall_s is None else wall_s
-        return self.rate * wall + self._offset
+        return float(t.f[r, telemetry.RATE] * wall + t.f[r, telemetry.OFFSET])
 
 
 class VehicleState:
@@ -265,37 +228,130 @@ class VehicleState:
         self.link = link
         self.plane = plane
         self.local_offset_enu = local_offset_enu
+        # the hot state lives in a row of the link's fleet table (filled by the receive kernel), or of our own
+        fleet_table = getattr(link, "fleet_table", None)
+        table = fleet_table() if callable(fleet_table) else None
+        self._table: telemetry.FleetTable = table if table is not None else telemetry.FleetTable(1)
+        self._row = self._table.allocate(plane.lat0_deg, plane.lon0_deg, plane.alt0_m, plane.metres_per_degree,
+                                         local_offset_enu)
         self.autopilot: int | None = None
         self.mav_type: int | None = None
         self.base_mode = 0
         self.custom_mode = 0
         self.system_status = 0
         self.heartbeats = 0
-        self.clock = VehicleClock()
-        self.position_enu: np.ndarray | None = None
-        self.velocity_enu = np.zeros(3)
-        self.position_t_s = 0.0  # vehicle time of the position sample
-        self.positions_received = 0
-        self.relative_alt_m: float | None = None
-        self.yaw_ned_rad: float | None = None
-        self.roll_rad = 0.0
-        self.yaw_rate_rad_s = 0.0
-        self.pitch_rad = 0.0
-        self.rejected: dict[str, int] = {}  # message type -> refused (invalid values)
-        self.seq_lost = 0  # autopilot packets missing from its sequence numbers (downlink loss)
-        self.seq_received = 0
-        self._last_seq: int | None = None
-        self._gaps: deque[int] = deque(maxlen=LOSS_WINDOW_PACKETS)  # packets missing before each arrival
+        self.clock = VehicleClock(table=self._table, row=self._row)
+        self._rejected_other: dict[str, int] = {}  # message type -> refused (the hot types count in the table)
         self.sensors_present = 0
         self.sensors_health = 0
         self.gps_fix_type = 0
         self.ekf_flags: int | None = None
         self.landed_state: int | None = None
-        self.last_wall: dict[str, float] = {}  # message type -> wall arrival (monotonic)
+        self._last_wall_other: dict[str, float] = {}  # message type -> wall arrival (the hot types: the table)
         self.statustext: deque[str] = deque(maxlen=20)
         self.acks: list[Any] = []
         self._hb_waiters: list[asyncio.Future] = []
         self._msg_waiters: list[tuple[str, Any, asyncio.Future]] = []
+
+    @property
+    def fleet_row(self) -> tuple[telemetry.FleetTable, int]:
+        """The table and row that hold this vehicle's hot state."""
+        return self._table, self._row
+
+    # -- the hot state, in the table ----------------------------------------------------------
+    def _f(self, col: int) -> float:
+        return float(self._table.f[self._row, col])
+
+    def _i(self, col: int) -> int:
+        return int(self._table.i[self._row, col])
+
+    @property
+    def position_enu(self) -> np.ndarray | None:
+        if not self._table.i[self._row, telemetry.HAS_POS]:
+            return None
+        return self._table.f[self._row, telemetry.POS_X:telemetry.POS_Z + 1].copy()
+
+    @position_enu.setter
+    def position_enu(self, value: np.ndarray | None) -> None:
+        self._table.i[self._row, telemetry.HAS_POS] = value is not None
+        if value is not None:
+            self._table.f[self._row, telemetry.POS_X:telemetry.POS_Z + 1] = value
+
+    @property
+    def velocity_enu(self) -> np.ndarray:
+        return self._table.f[self._row, telemetry.VEL_X:telemetry.VEL_Z + 1].copy()
+
+    @velocity_enu.setter
+    def velocity_enu(self, value: np.ndarray) -> None:
+        self._table.f[self._row, telemetry.VEL_X:telemetry.VEL_Z + 1] = value
+
+    @property
+    def position_t_s(self) -> float:
+        """Vehicle time of the position sample."""
+        return self._f(telemetry.POS_T)
+
+    @position_t_s.setter
+    def position_t_s(self, value: float) -> None:
+        self._table.f[self._row, telemetry.POS_T] = value
+
+    @property
+    def positions_received(self) -> int:
+        return self._i(telemetry.POS_RX)
+
+    @property
+    def relative_alt_m(self) -> float | None:
+        v = self._f(telemetry.REL_ALT)
+        return None if math.isnan(v) else v
+
+    @property
+    def yaw_ned_rad(self) -> float | None:
+        v = self._f(telemetry.YAW)
+        return None if math.isnan(v) else v
+
+    @yaw_ned_rad.setter
+    def yaw_ned_rad(self, value: float | None) -> None:
+        self._table.f[self._row, telemetry.YAW] = math.nan if value is None else value
+
+    @property
+    def roll_rad(self) -> float:
+        return self._f(telemetry.ROLL)
+
+    @property
+    def pitch_rad(self) -> float:
+        return self._f(telemetry.PITCH)
+
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        return self._f(telemetry.YAW_RATE)
+
+    @property
+    def seq_lost(self) -> int:
+        """Autopilot packets missing from its sequence numbers (downlink loss)."""
+        return self._i(telemetry.SEQ_LOST)
+
+    @property
+    def seq_received(self) -> int:
+        return self._i(telemetry.SEQ_RX)
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Message type -> refused (invalid values)."""
+        out = dict(self._rejected_other)
+        for name, col in _REJECTED_COLUMNS:
+            n = self._i(col)
+            if n:
+                out[name] = n
+        return out
+
+    @property
+    def last_wall(self) -> dict[str, float]:
+        """Message type -> wall arrival (monotonic) of the last one."""
+        out = dict(self._last_wall_other)
+        for name, col in _WALL_COLUMNS:
+            t = self._f(col)
+            if not math.isnan(t):
+                out[name] = t
+        return out
 
     def __repr__(self) -> str:
         return f"Vehicle(sysid={self.sysid}, link={getattr(self.link, 'url', self.link)})"
@@ -343,6 +399,7 @@ class VehicleState:
         Register it before sending the request that it answers."""
         fut = asyncio.get_running_loop().create_future()
         self._msg_waiters.append((msg_type, predicate, fut))
+        self._table.i[self._row, telemetry.WANTS] = 1  # the receive kernel leaves this vehicle to Python
         return fut
 
     # -- message dispatch ---------------------------------------------------------------------
@@ -351,24 +408,17 @@ class VehicleState:
         return sum(self.rejected.values())
 
     def _count_seq(self, component: int, seq: int) -> None:
-        if component != 1:
-            return
-        if self._last_seq is not None:
-            gap = (seq - self._last_seq) % 256
-            if gap == 0 or gap >= 128:
-                return  # duplicate or late (reordered) packet: neither lost nor new
-            self.seq_lost += gap - 1
-            self._gaps.append(gap - 1)
-        self._last_seq = seq
-        self.seq_received += 1
+        t = self._table
+        telemetry.count_seq(t.i, t.gaps, self._row, component, seq)
 
     @property
     def recent_loss(self) -> float:
         """Fraction of the autopilot's last packets (up to LOSS_WINDOW_PACKETS) that never arrived."""
-        if len(self._gaps) < LOSS_WINDOW_PACKETS // 2:
+        n = self._i(telemetry.GAPS_N)
+        if n < LOSS_WINDOW_PACKETS // 2:
             return 0.0
-        lost = sum(self._gaps)
-        return lost / (lost + len(self._gaps))
+        lost = self._i(telemetry.GAPS_SUM)
+        return lost / (lost + n)
 
     def handle(self, msg: Any, wall_s: float | None = None) -> None:
         wall = time.monotonic() if wall_s is None else wall_s
@@ -380,12 +430,12 @@ class VehicleState:
         self._count_seq(msg.get_srcComponent(), msg.get_seq())
         check, handler = _HANDLERS.get(mtype, _NO_HANDLER)
         if check is not None and check(msg) is not None:
-            self.rejected[mtype] = self.rejected.get(mtype, 0) + 1
+            self._rejected_other[mtype] = self._rejected_other.get(mtype, 0) + 1
             return
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None:
             self.clock.add(tb, wall)
-        self.last_wall[mtype] = wall
+        self._last_wall_other[mtype] = wall
         if handler is not None:
             handler(self, msg)
         if self._msg_waiters:
@@ -394,17 +444,13 @@ class VehicleState:
     def handle_fields(self, msgid: int, component: int, seq: int, values: tuple, wall_s: float,
                       msg: Any = None) -> None:
         """GLOBAL_POSITION_INT, LOCAL_POSITION_NED or ATTITUDE as its values in field order (``msg``: the
-        message object, if there is one, for :meth:`wait_message`)."""
-        hot = _FIELD_IDS[msgid]
-        self._count_seq(component, seq)
-        if hot.check(values) is not None:
-            self.rejected[hot.name] = self.rejected.get(hot.name, 0) + 1
-            return
-        self.clock.add(values[0], wall_s)
-        self.last_wall[hot.name] = wall_s
-        hot.apply(self, values)
-        if self._msg_waiters and msg is not None:
-            self._wake_waiters(hot.name, msg)
+        message object, if there is one, for :meth:`wait_message`): :func:`gcs.telemetry.apply`, the
+        update the receive kernel makes."""
+        t = self._table
+        refused = telemetry.apply(t.f, t.i, t.samples, t.peaks, t.gaps, self._row, msgid, component, seq,
+                                  _hot_values(values, msgid), wall_s, t.window_s, t.max_samples)
+        if not refused and self._msg_waiters and msg is not None:
+            self._wake_waiters(_FIELD_IDS[msgid].name, msg)
 
     @property
     def wants_messages(self) -> bool:
@@ -422,6 +468,7 @@ class VehicleState:
             else:
                 keep.append(entry)
         self._msg_waiters = keep
+        self._table.i[self._row, telemetry.WANTS] = bool(keep)
 
     def _on_heartbeat(self, msg: Any) -> None:
         self.autopilot = msg.autopilot
@@ -434,32 +481,6 @@ class VehicleState:
         for fut in waiters:
             if not fut.done():
                 fut.set_result(msg)
-
-    def _on_global_position(self, f: tuple) -> None:
-        tb, lat, lon, alt, rel, vx, vy, vz = f[:8]
-        self.relative_alt_m = rel / 1000.0
-        if self.local_offset_enu is not None:
-            return
-        self.position_enu = self.plane.to_enu(lat * 1e-7, lon * 1e-7, alt / 1000.0)
-        self.velocity_enu = np.array((vy * 0.01, vx * 0.01, vz * -0.01))  # NED cm/s
-        self.position_t_s = tb / 1000.0
-        self.positions_received += 1
-
-    def _on_local_position(self, f: tuple) -> None:
-        if self.local_offset_enu is None:
-            return
-        tb, x, y, z, vx, vy, vz = f
-        self.position_enu = np.array((y, x, -z)) + self.local_offset_enu
-        self.velocity_enu = np.array((vy, vx, -vz))
-        self.position_t_s = tb / 1000.0
-        self.positions_received += 1
-
-    def _on_attitude(self, f: tuple) -> None:
-        _, roll, pitch, yaw, _, _, yawspeed = f
-        self.yaw_ned_rad = float(yaw)
-        self.roll_rad = float(roll)
-        self.pitch_rad = float(pitch)
-        self.yaw_rate_rad_s = float(yawspeed)
 
     @property
     def tilt_rad(self) -> float:
@@ -488,41 +509,58 @@ class VehicleState:
 _NO_POSITION = np.full(3, np.nan)
 
 
+def _shared_rows(vehicles: list[VehicleState]) -> tuple[telemetry.FleetTable, np.ndarray] | None:
+    """(table, rows) when every vehicle's hot state is a row of one table (and its clock that row's)."""
+    if not vehicles or type(vehicles[0]) is not VehicleState:
+        return None
+    table = vehicles[0]._table
+    if not all(type(v) is VehicleState and v._table is table and type(v.clock) is VehicleClock for v in vehicles):
+        return None
+    return table, np.fromiter((v._row for v in vehicles), dtype=np.intp, count=len(vehicles))
+
+
+def fleet_yaws(vehicles: list[VehicleState]) -> np.ndarray:
+    """(n,) ATTITUDE yaw (NED, rad) of every vehicle, NaN where none has arrived yet."""
+    shared = _shared_rows(vehicles)
+    if shared is not None:
+        return shared[0].f[shared[1], telemetry.YAW].copy()
+    return np.array([np.nan if v.yaw_ned_rad is None else v.yaw_ned_rad for v in vehicles], dtype=float)
+
+
 def fleet_positions(vehicles: list[VehicleState], ahead_s: float = 0.0, wall_s: float | None = None) -> np.ndarray:
     """(n, 3) positions, each extrapolated with its velocity to its own clock's now + ``ahead_s`` (at
     most MAX_PREDICT_S): :meth:`VehicleState.predicted_position` for the whole fleet in one numpy
     expression (a row of NaN: no position yet)."""
     wall = time.monotonic() if wall_s is None else wall_s
-    pos = np.array([_NO_POSITION if v.position_enu is None else v.position_enu for v in vehicles]).reshape(-1, 3)
-    vel = np.array([v.velocity_enu for v in vehicles]).reshape(-1, 3)
-    dt = np.array([v.clock.now_s(wall) - v.position_t_s for v in vehicles]) + ahead_s
+    shared = _shared_rows(vehicles)
+    if shared is not None:
+        table, rows = shared
+        f = table.f[rows]
+        pos = np.where(table.i[rows, telemetry.HAS_POS, None] > 0, f[:, telemetry.POS_X:telemetry.POS_Z + 1], np.nan)
+        vel = f[:, telemetry.VEL_X:telemetry.VEL_Z + 1]
+        dt = table.clock_now(rows, wall) - f[:, telemetry.POS_T] + ahead_s
+    else:  # vehicles of several tables, or stand-ins
+        pos = np.array([_NO_POSITION if v.position_enu is None else v.position_enu for v in vehicles]).reshape(-1, 3)
+        vel = np.array([v.velocity_enu for v in vehicles]).reshape(-1, 3)
+        dt = np.array([v.clock.now_s(wall) - v.position_t_s for v in vehicles]) + ahead_s
     return pos + vel * np.clip(dt, 0.0, MAX_PREDICT_S)[:, None]
 
 
 class _Hot:
-    """One hot telemetry type: its check and update on the value tuple."""
+    """One hot telemetry type: its id, name and value tuple (in field order) of a message object."""
 
-    def __init__(self, msgid: int, name: str, fieldnames: list[str], check: Any, apply: Any) -> None:
+    def __init__(self, msgid: int, name: str, fieldnames: list[str]) -> None:
         self.msgid = msgid
         self.name = name
         self.values = operator.attrgetter(*fieldnames)  # message object -> value tuple in field order
-        self.check = check
-        self.apply = apply
 
 
-_FIELD_IDS = {
-    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _Hot(
-        mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, "GLOBAL_POSITION_INT",
-        mavlink2.MAVLink_global_position_int_message.fieldnames, _check_global_position,
-        VehicleState._on_global_position),
-    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _Hot(
-        mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, "LOCAL_POSITION_NED",
-        mavlink2.MAVLink_local_position_ned_message.fieldnames, _check_local_position,
-        VehicleState._on_local_position),
-    mavlink2.MAVLINK_MSG_ID_ATTITUDE: _Hot(
-        mavlink2.MAVLINK_MSG_ID_ATTITUDE, "ATTITUDE", mavlink2.MAVLink_attitude_message.fieldnames,
-        _check_attitude, VehicleState._on_attitude),
-}
+_FIELD_IDS = {msgid: _Hot(msgid, name, mavlink2.mavlink_map[msgid].fieldnames)
+              for msgid, name in telemetry.HOT_NAMES.items()}
+_REJECTED_COLUMNS = (("GLOBAL_POSITION_INT", telemetry.REJ_GPI), ("LOCAL_POSITION_NED", telemetry.REJ_LPN),
+                     ("ATTITUDE", telemetry.REJ_ATT))
+_WALL_COLUMNS = (("GLOBAL_POSITION_INT", telemetry.WALL_GPI), ("LOCAL_POSITION_NED", telemetry.WALL_LPN),
+                 ("ATTITUDE", telemetry.WALL_ATT))
 _FIELD_TYPES = {h.name: h for h in _FIELD_IDS.values()}
 FIELD_MESSAGE_IDS = frozenset(_FIELD_IDS)  # what the ground station may hand to handle_fields
 

@@ -8,4 +8,6 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 .venv/bin/python -m pip install -q -e .
+# the ground station's compiled kernels: built once on a new checkout (about 15 s), then cached on disk
+.venv/bin/python -c "from gcs.telemetry import warm_up; warm_up()"
 exec .venv/bin/formation demo "$@"

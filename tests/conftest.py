@@ -40,7 +40,19 @@ def _background_key(item: pytest.Item) -> str:
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _background_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
+def _compiled_kernels() -> None:
+    """The ground station's numba kernels, compiled (or loaded from the on-disk cache) once, before any
+    test or background run starts ground stations of its own in parallel: on a fresh checkout that
+    takes about 15 s, which several processes compiling at once would multiply. (Importing
+    gcs.telemetry does it; this says so where the order matters.)"""
+    from gcs.telemetry import warm_up
+
+    warm_up()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _background_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+                     _compiled_kernels: None):
     jobs = {}
     for item in request.session.items:
         if item.get_closest_marker("background"):
