@@ -1,7 +1,8 @@
 """Ground-station I/O: telemetry in, control step, setpoints out, for 5, 50 and 200 vehicles (issue 7).
 
 Vehicles: one sender process plays N vehicles. Every telemetry frame it packs one datagram per
-vehicle with GLOBAL_POSITION_INT + ATTITUDE (and HEARTBEAT once a second), as a simulator does,
+vehicle with GLOBAL_POSITION_INT + ATTITUDE (and HEARTBEAT once a second, each vehicle at its own phase), as a
+simulator does,
 and then sends the frame as one burst, from system id i + 1 to the ground-station port BASE + i.
 Each vehicle's MAVLink sequence numbers run on, and the sender counts what it sent, so loss is
 exact. It also receives the setpoints and takes their kernel arrival stamps (SO_TIMESTAMPNS).
@@ -198,10 +199,10 @@ def _vehicles(n: int, slot: int, hz: float, seconds: float, conn) -> None:
                 g = gpi[i]
                 g.time_boot_ms = tb
                 buf = pack(g, mav) + pack(att, mav)
-                if k % hb_every == 0:
+                if (k + i) % hb_every == 0:  # each vehicle at its own phase, as vehicles booted apart do
                     buf += pack(hb, mav)
                 bufs.append(buf)
-                counts.append(2 + (k % hb_every == 0))
+                counts.append(2 + ((k + i) % hb_every == 0))
             ts = first = time.time()
             for i in range(n):
                 ts = time.time()
@@ -241,21 +242,22 @@ class _Ticker:
         self.step = step  # step(tick_ms) sends the setpoints
         self.period_ms = 1000.0 / LOOP_HZ
         self.next_ms: float | None = None
-        self.fresh: set[int] = set()
         self.timer = None
         self.ticks = 0
         self.partial = 0
         self.step_s: list[float] = []
 
-    def position(self, sysid: int, tb: int, loop_call_later) -> None:
+    def positions(self, stamps_ms: np.ndarray, loop_call_later) -> None:
+        """After a batch of telemetry: the vehicles' latest position stamps (ms, 0 for none yet)."""
         if self.next_ms is None:
-            self.next_ms = (tb // self.period_ms) * self.period_ms
-        if tb < self.next_ms or sysid in self.fresh:
-            return
-        self.fresh.add(sysid)
-        if len(self.fresh) == self.n:
+            first = stamps_ms[stamps_ms > 0]
+            if not len(first):
+                return
+            self.next_ms = (first.min() // self.period_ms) * self.period_ms
+        fresh = int(np.count_nonzero(stamps_ms >= self.next_ms))
+        if fresh == self.n:
             self.fire(False)
-        elif self.timer is None and loop_call_later is not None:
+        elif fresh and self.timer is None:
             self.timer = loop_call_later(TICK_GRACE_S, self.fire, True)
 
     def fire(self, partial: bool) -> None:
@@ -269,7 +271,6 @@ class _Ticker:
                 self.ticks += 1
                 self.partial += partial
         finally:
-            self.fresh.clear()
             self.next_ms += self.period_ms
 
 
@@ -293,8 +294,10 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
     from control.frames import world_to_heading_frd
     from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
     from gcs.commands import Commander
+    from gcs.links import after_receive, send_payloads
     from gcs.station import GroundStation
-    from gcs.vehicle import TangentPlane, fleet_positions
+    from gcs.telemetry import POS_T
+    from gcs.vehicle import TangentPlane, fleet_positions, fleet_yaws
 
     base = PORT_BLOCK + 250 * slot
     loop = asyncio.get_running_loop()
@@ -309,40 +312,39 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
 
     def step() -> bool:  # Mission._tick, formation mode
         p = fleet_positions(vs, dt)
-        yaws = np.array([v.yaw_ned_rad if v.yaw_ned_rad is not None else np.nan for v in vs])
+        yaws = fleet_yaws(vs)
         if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
             return False  # cannot command without every position and heading
         out = ctrl.step(vs[0].clock.now_s(), p, human_u, dt)
         frd = world_to_heading_frd(out.velocity_enu, yaws).tolist()
-        for v, row in zip(vs, frd, strict=True):
-            v.link.send_payload(SETPOINT_MSG_ID, adapter.velocity_payload(v, row, int(round(v.position_t_s * 1000))),
-                                v.sysid)
+        stamps_ms = np.round(table.f[rows, POS_T] * 1000.0).astype(np.int64).tolist()
+        payloads = [adapter.velocity_payload(v, row, tb) for v, row, tb in zip(vs, frd, stamps_ms, strict=True)]
+        t = time.perf_counter()
+        send_payloads(links, SETPOINT_MSG_ID, payloads, sysids)
+        send_s.append(time.perf_counter() - t)
         return True
 
     ticker = _Ticker(n, step)
-    on_vehicle, on_fields = station._on_vehicle_message, station._on_vehicle_fields
+    send_s: list[float] = []  # of each tick, the sends
+    table = rows = None  # the vehicles' fleet table and rows, once discovered
+    links: list = []
+    sysids: list[int] = []
 
-    def on_message(link, msg) -> None:
-        on_vehicle(link, msg)
-        if vs and msg.get_msgId() == 33:  # GLOBAL_POSITION_INT
-            ticker.position(msg.get_srcSystem(), msg.time_boot_ms, loop.call_later)
+    def on_batch() -> None:  # after every batch the receive kernel took in
+        if rows is not None:
+            ticker.positions(np.round(table.f[rows, POS_T] * 1000.0), loop.call_later)
 
-    def on_values(link, msgid, src, comp, seq, values) -> bool:
-        if not on_fields(link, msgid, src, comp, seq, values):
-            return False
-        if vs and msgid == 33:
-            ticker.position(src, values[0], loop.call_later)
-        return True
-
-    for link in station.links:
-        link.on_message = on_message
-        link.on_fields = on_values
+    stop_listening = after_receive(on_batch)
     ready.set()
     while len(station.by_sysid) < n:  # discovery: every vehicle's heartbeat (the rest of discover())
         if conn.poll():
             break
         await asyncio.sleep(0.01)
     vs.extend(station.by_sysid[s] for s in station.system_ids if s in station.by_sysid)
+    if vs:
+        links.extend(v.link for v in vs)
+        sysids.extend(v.sysid for v in vs)
+        table, rows = vs[0].fleet_row[0], np.array([v.fleet_row[1] for v in vs])
     cpu0, sys0, wall0 = time.process_time(), os.times().system, time.perf_counter()
     while not conn.poll():
         await asyncio.sleep(0.02)
@@ -353,9 +355,11 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
     received = [0] * n
     for v in station.by_sysid.values():
         received[v.sysid - 1] = v.link.rx_messages
+    stop_listening()
     station.close()
     conn.send({"received": received, "ticks": ticker.ticks, "partial_ticks": ticker.partial,
-               "step_s": ticker.step_s, "cpu_fraction": cpu, "cpu_s": cpu_s, "sys_s": sys_s, "kernel_drops": drops,
+               "step_s": ticker.step_s, "send_s": send_s, "cpu_fraction": cpu, "cpu_s": cpu_s, "sys_s": sys_s,
+               "kernel_drops": drops,
                "handler_errors": sum(link.handler_errors for link in station.links)})
 
 
@@ -449,12 +453,13 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
     from control.frames import world_to_heading_frd
+    from gcs import telemetry
     from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
-    from gcs.codec import decode_datagram, pack_payload
+    from gcs.codec import FAST, decode_datagram, pack_payload
     from gcs.commands import Commander
     from gcs.links import Link, new_codec, parse_url
     from gcs.station import GroundStation
-    from gcs.vehicle import FIELD_MESSAGE_IDS, TangentPlane, fleet_positions
+    from gcs.vehicle import FIELD_MESSAGE_IDS, TangentPlane, VehicleState, fleet_positions
 
     plane = TangentPlane(*ORIGIN)
     geo = [plane.to_geodetic(p) for p in _formation(n)]
@@ -566,8 +571,36 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
         for c, tb, w in stamps:
             c.add(tb, w)
 
+    # the receive kernel on the same datagrams (all but the recvfrom): the vehicles share one table, as behind
+    # the event loop's sockets
+    table = telemetry.FleetTable(n)
+    shared = types.SimpleNamespace(fleet_table=lambda: table)
+    vs_shared = [VehicleState(i + 1, shared, plane) for i in range(n)]
+    slot_of = np.full(256, -1, dtype=np.int64)
+    slot_of[1:n + 1] = [v.fleet_row[1] for v in vs_shared]
+    take_all = _take_all_kernel()
+
+    def flat_data() -> tuple:
+        data = next_data()
+        order = [(k, i) for k in range(frames) for i in range(n)]  # frame by frame, as they arrive
+        chunks = [data[i][k] for k, i in order]
+        ends = np.cumsum([len(c) for c in chunks])
+        walls = np.array([wall0 + (BOOT_MS + 20 * (frame[0] - frames + k)) / 1000.0 for k, _ in order])
+        return np.frombuffer(b"".join(chunks), dtype=np.uint8), ends - [len(c) for c in chunks], ends, walls
+
+    def kernel(flat) -> None:
+        taken[0] = take_all(*flat, slot_of, table.f, table.i, table.samples, table.peaks, table.gaps,
+                            table.window_s, table.max_samples)
+
+    taken = [0]
+    kernel(flat_data())  # compile, discovery
+    while frame[0] < 500:
+        kernel(flat_data())
+    kernel_us = per_msg(kernel, flat_data) * n_msgs / taken[0]  # per message it took (those without a heartbeat)
+
     n_stamped = 2 * n * frames
     row = {"area": "gcs_io", "kind": "breakdown", "vehicles": n, "messages": n_msgs,
+           "kernel_us": kernel_us, "kernel_share": taken[0] / n_msgs,
            "parse_buffer_us": per_msg(parse_only),
            "codec_objects_us": per_msg(decode_objects),
            "codec_values_us": per_msg(decode_values),
@@ -590,7 +623,7 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     row["tick_controller_ms"] = 1e3 * (time.perf_counter() - t) / reps
     t = time.perf_counter()
     for _ in range(reps):
-        fleet_positions(vs, 0.02)
+        fleet_positions(vs_shared, 0.02)
     row["tick_positions_ms"] = 1e3 * (time.perf_counter() - t) / reps
     frd = world_to_heading_frd(out.velocity_enu, yaws)
     t = time.perf_counter()
@@ -610,13 +643,55 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
             except BlockingIOError:
                 break
     row["tick_sendto_ms"] = 1e3 * (time.perf_counter() - t) / reps
+    # the same frames by gcs.links.send_payloads' compiled loop
+    body = np.frombuffer(b"".join(adapter.velocity_payload(v, frd[k], 1000) for k, v in enumerate(vs)),
+                         dtype=np.uint8).reshape(n, -1)
+    ip = telemetry.ipv4(dest[0])
+    args = (np.full(n, sock.fileno()), np.full(n, ip), np.full(n, dest[1]), np.zeros(n, dtype=np.int64),
+            np.arange(1, n + 1), np.ones(n, dtype=np.int64), SETPOINT_MSG_ID, FAST[SETPOINT_MSG_ID].extra[0], body,
+            np.zeros((n, body.shape[1] + 12), dtype=np.uint8), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+    telemetry.send_frames(*args)
+    t = time.perf_counter()
+    for _ in range(reps):
+        telemetry.send_frames(*args)
+        try:
+            while True:
+                sock.recv(2048)
+        except BlockingIOError:
+            pass
+    row["tick_send_kernel_ms"] = 1e3 * (time.perf_counter() - t) / reps
     sock.close()
     return row
+
+
+def _take_all_kernel():
+    """A compiled loop of :func:`gcs.telemetry.take_datagram` over datagrams laid end to end."""
+    import numba
+
+    from gcs import telemetry
+
+    take = telemetry.take_datagram
+
+    @numba.njit
+    def take_all(buf, starts, ends, walls, slot_of, f, i, samples, peaks, gaps, window_s, max_samples):
+        scratch = np.zeros(64, dtype=np.uint8)
+        v = np.zeros(9)
+        frames = np.zeros((64, 2), dtype=np.int64)
+        taken = 0
+        for k in range(starts.size):
+            taken += take(buf, starts[k], ends[k], slot_of, f, i, samples, peaks, gaps, window_s, max_samples,
+                          scratch, v, walls[k], frames, 0)
+        return taken
+
+    return take_all
 
 
 def print_breakdown(r: dict) -> None:
     print(f"Where our ground station's time goes, in-process on the same datagrams ({r['vehicles']} vehicles, "
           f"{r['messages']} messages; best of 5 passes)")
+    print(f"  per message: receive kernel (gcs.telemetry: frame checks, CRC, value checks, clock, update; without "
+          f"the recvfrom) {r['kernel_us']:.2f} us, for the {100 * r['kernel_share']:.0f}% of messages in datagrams "
+          f"without a heartbeat; the rest go to the Python path:")
     print(f"  per message: Link.feed + routing + VehicleState update {r['feed_route_handle_us']:.1f} us, of which "
           f"decoding {r['codec_values_us']:.1f} us (gcs.codec; as pymavlink objects {r['codec_objects_us']:.1f} us; "
           f"pymavlink's parse_buffer {r['parse_buffer_us']:.1f} us) and VehicleClock.add "
@@ -624,7 +699,8 @@ def print_breakdown(r: dict) -> None:
           f"{r['vehicle_handle_us']:.1f} us")
     print(f"  per 50 Hz tick: controller {r['tick_controller_ms']:.2f} ms, predicted positions "
           f"{r['tick_positions_ms']:.2f} ms, setpoint encode {r['tick_encode_ms']:.2f} ms, "
-          f"sendto {r['tick_sendto_ms']:.2f} ms")
+          f"sendto {r['tick_sendto_ms']:.2f} ms (by the compiled send loop, encode and sendto: "
+          f"{r['tick_send_kernel_ms']:.2f} ms)")
 
 
 # -- one trial ------------------------------------------------------------------------------------
@@ -694,6 +770,7 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
             "frame_spread_ms": 1e3 * float(np.median(v["frame_spread_s"])) if v["frame_spread_s"] else None,
             "partial_ticks": g["partial_ticks"],
             "step_ms": 1e3 * float(np.median(g["step_s"])) if g["step_s"] else None,
+            "send_ms": 1e3 * float(np.median(g["send_s"])) if g.get("send_s") else None,
             "gcs_cpu_fraction": g["cpu_fraction"], "handler_errors": g["handler_errors"],
             "cpu_us_per_msg": 1e6 * g["cpu_s"] / received if received else None,
             "sys_share": g["sys_s"] / g["cpu_s"] if g["cpu_s"] else None, "cpu_pressure": pressure}
@@ -712,7 +789,7 @@ def _summary(impl: str, n: int, trials: list[dict], hz: float, seconds: float) -
            "lost": sum(t["lost"] for t in trials), "sent": sum(t["sent"] for t in trials),
            "kernel_drops": sum(max(t["kernel_drops"], 0) for t in trials),
            "partial_ticks": sum(t["partial_ticks"] for t in trials), "ticks": sum(t["ticks"] for t in trials)}
-    for key in ("rate_received", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "step_ms",
+    for key in ("rate_received", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "step_ms", "send_ms",
                 "gcs_cpu_fraction", "cpu_us_per_msg", "frame_latency_p50_ms", "frame_latency_p99_ms",
                 "frame_spread_ms", "cpu_pressure"):
         row[key], row[key + "_min"], row[key + "_max"] = _spread(trials, key)
@@ -817,10 +894,11 @@ def print_table(rows: list[dict]) -> None:
         print(f"Ground station I/O at {LOOP_HZ:g} Hz telemetry and a {LOOP_HZ:g} Hz loop, one thread, "
               "median [min..max] over repeats; latency = position sent -> its setpoint back at the vehicle")
         print("  (p99 frame: from the frame's last position, i.e. without the wait for the other vehicles' positions; "
-              "spread: the vehicles' own first-to-last send of a frame; psi: share of time some task on the machine "
-              "waited for a CPU)")
+              "spread: the vehicles' own first-to-last send of a frame; step: the tick, of it send: its setpoints' "
+              "sendto calls; psi: share of time some task on the machine waited for a CPU)")
         print(f"{'vehicles':>8} {'impl':>8} {'msg/s received':>26} {'lost':>6} {'p50 ms':>20} {'p99 ms':>20} "
-              f"{'p99 frame':>20} {'spread':>6} {'step ms':>8} {'cpu':>5} {'cpu us/msg':>10} {'psi':>4} "
+              f"{'p99 frame':>20} {'spread':>6} {'step ms':>8} {'of it send':>10} {'cpu':>5} {'cpu us/msg':>10} "
+              f"{'psi':>4} "
               f"{'p99 mavutil/ours':>16}")
         for r in nom:
             rate = f"{_f(r['rate_received'], '.0f')} [{_f(r['rate_received_min'], '.0f')}.." \
@@ -832,6 +910,7 @@ def print_table(rows: list[dict]) -> None:
             ratio = f"{r['ratio_p99']:.2f}x" if r.get("ratio_p99") else ""
             print(f"{r['vehicles']:>8} {r['impl']:>8} {rate:>26} {r['lost']:>6} {p50:>20} {p99:>20} "
                   f"{p99f:>20} {_f(r['frame_spread_ms']):>6} {_f(r['step_ms'], '.2f'):>8} "
+                  f"{_f(r.get('send_ms'), '.2f'):>10} "
                   f"{_f(r['gcs_cpu_fraction'], '.0%'):>5} "
                   f"{_f(r['cpu_us_per_msg'], '.1f'):>10} {_f(r.get('cpu_pressure'), '.0%'):>4} {ratio:>16}")
     for r in rows:
