@@ -7,7 +7,8 @@ and then sends the frame as one burst, from system id i + 1 to the ground-statio
 Each vehicle's MAVLink sequence numbers run on, and the sender counts what it sent, so loss is
 exact. It also receives the setpoints and takes their kernel arrival stamps (SO_TIMESTAMPNS).
 
-Ground station (one process, one thread, so at most one core; its CPU share is printed):
+Ground station (one process, one thread, so at most one core; its CPU share is printed; pinned to the
+first CPU and the vehicles to the second, see :func:`_pin`):
 
 - ``ours``: the gcs receive path: :class:`gcs.station.GroundStation` with one ``udpin`` link per
   vehicle (:mod:`gcs.links`: every UDP socket behind one epoll descriptor, :mod:`gcs.codec` decoding
@@ -75,9 +76,12 @@ BOOT_MS = 10_000
 
 
 def _pin(cpu: int) -> None:
-    """With BENCH_PIN=1: vehicles on the second CPU, ground station on the first (off by default: on a
-    shared machine another process on the pinned CPU costs more than migration does)."""
-    if os.environ.get("BENCH_PIN") != "1":
+    """The ground station on the first CPU, the vehicles on the second (BENCH_PIN=0: let the scheduler
+    place them). Unpinned, the two often share a CPU during a telemetry burst (the scheduler tends to wake
+    a task where its waker runs): at 200 vehicles the share of time some task waited for a CPU was 7%
+    against 0.7% pinned, and the setpoint p99 8.5 ms against 4.3-4.8 ms (same machine, same hour). Both
+    ground stations, ours and the mavutil script, are pinned alike."""
+    if os.environ.get("BENCH_PIN", "1") == "0":
         return
     try:
         cpus = sorted(os.sched_getaffinity(0))
@@ -292,9 +296,9 @@ def _ours(n: int, slot: int, ready, conn, profile: str | None = None) -> None:
 
 async def _ours_main(n: int, slot: int, ready, conn) -> None:
     from control.frames import world_to_heading_frd
-    from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
+    from gcs.adapters import SETPOINT_MSG_ID, ArduPilot, velocity_payloads
     from gcs.commands import Commander
-    from gcs.links import after_receive, send_payloads
+    from gcs.links import after_receive, send_payload_rows
     from gcs.station import GroundStation
     from gcs.telemetry import POS_T
     from gcs.vehicle import TangentPlane, fleet_positions, fleet_yaws
@@ -304,7 +308,7 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
     station = GroundStation(tuple(range(1, n + 1)), TangentPlane(*ORIGIN), event=lambda s: None)
     await station.open_vehicle_links([f"udpin:127.0.0.1:{base + i}" for i in range(n)])
     station.start_heartbeat()
-    adapter = ArduPilot(Commander())
+    adapters = [ArduPilot(Commander())] * n
     ctrl = _controller(n)
     vs: list = []
     human_u = np.zeros(3)
@@ -316,11 +320,10 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
         if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
             return False  # cannot command without every position and heading
         out = ctrl.step(vs[0].clock.now_s(), p, human_u, dt)
-        frd = world_to_heading_frd(out.velocity_enu, yaws).tolist()
-        stamps_ms = np.round(table.f[rows, POS_T] * 1000.0).astype(np.int64).tolist()
-        payloads = [adapter.velocity_payload(v, row, tb) for v, row, tb in zip(vs, frd, stamps_ms, strict=True)]
+        frd = world_to_heading_frd(out.velocity_enu, yaws)
+        payloads = velocity_payloads(vs, adapters, frd, np.round(table.f[rows, POS_T] * 1000.0).astype(np.int64))
         t = time.perf_counter()
-        send_payloads(links, SETPOINT_MSG_ID, payloads, sysids)
+        send_payload_rows(links, SETPOINT_MSG_ID, payloads, sysids)
         send_s.append(time.perf_counter() - t)
         return True
 

@@ -39,6 +39,14 @@ MAV_FRAME_BODY_NED = 8
 MAV_FRAME_BODY_OFFSET_NED = 9
 SETPOINT_MSG_ID = mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED
 _SETPOINT = mavlink2.MAVLink_set_position_target_local_ned_message.unpacker  # wire order
+# the same layout as a numpy record, for a whole fleet's setpoints at once (velocity_payloads)
+_SETPOINT_RECORD = np.dtype([("time_boot_ms", "<u4"), ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("vx", "<f4"),
+                             ("vy", "<f4"), ("vz", "<f4"), ("afx", "<f4"), ("afy", "<f4"), ("afz", "<f4"),
+                             ("yaw", "<f4"), ("yaw_rate", "<f4"), ("type_mask", "<u2"), ("target_system", "u1"),
+                             ("target_component", "u1"), ("coordinate_frame", "u1")])
+if _SETPOINT_RECORD.itemsize != _SETPOINT.size or _SETPOINT.format != "<IfffffffffffHBBB":
+    raise ImportError(f"SET_POSITION_TARGET_LOCAL_NED is laid out as {_SETPOINT.format}, "
+                      "not as velocity_payloads packs it")
 
 EKF_REQUIRED = 1 | 2 | 16 | 512  # attitude, horizontal velocity, absolute position, predicted position
 
@@ -221,6 +229,21 @@ class Autopilot:
         """The same setpoint as a pymavlink message object."""
         cls = mavlink2.MAVLink_set_position_target_local_ned_message
         return cls(*FAST[SETPOINT_MSG_ID].field_order(_SETPOINT.unpack(self.velocity_payload(v, v_frd, time_boot_ms))))
+
+
+def velocity_payloads(vehicles: Sequence[VehicleState], adapters: Sequence[Autopilot], v_frd: np.ndarray,
+                      time_boot_ms: np.ndarray) -> np.ndarray:
+    """:meth:`Autopilot.velocity_payload` of every vehicle as the rows of one (n, 53) byte array (for
+    :func:`gcs.links.send_payload_rows`): 200 struct packs a tick cost 0.15 ms more."""
+    rec = np.zeros(len(vehicles), dtype=_SETPOINT_RECORD)
+    rec["time_boot_ms"] = np.asarray(time_boot_ms, dtype=np.int64) & 0xFFFFFFFF
+    v_frd = np.asarray(v_frd, dtype=float).reshape(-1, 3)
+    rec["vx"], rec["vy"], rec["vz"] = v_frd[:, 0], v_frd[:, 1], v_frd[:, 2]
+    rec["type_mask"] = MASK_VELOCITY_YAW_RATE
+    rec["target_system"] = [v.sysid for v in vehicles]
+    rec["target_component"] = 1
+    rec["coordinate_frame"] = [a.velocity_frame for a in adapters]
+    return rec.view(np.uint8).reshape(len(vehicles), _SETPOINT_RECORD.itemsize)
 
 
 class ArduPilot(Autopilot):

@@ -505,18 +505,28 @@ def _ipv4_cached(host: str) -> int | None:
 
 
 def send_payloads(links: Sequence[Link], msgid: int, payloads: Sequence[bytes], targets: Sequence[int]) -> None:
-    """``links[k].send_payload(msgid, payloads[k], targets[k])`` for every k, as one compiled loop of
-    ``sendto`` calls for the unsigned UDP links (the payloads: one message type, wire order). At 200
-    vehicles a control tick's setpoints cost 2 ms sent one by one from Python, most of it not in the
-    system calls."""
+    """``links[k].send_payload(msgid, payloads[k], targets[k])`` for every k: :func:`send_payload_rows`."""
+    size = FAST[msgid].size
+    rows = np.frombuffer(bytearray(b"".join(payloads)), dtype=np.uint8).reshape(len(payloads), size)
+    send_payload_rows(links, msgid, rows, targets)
+
+
+def send_payload_rows(links: Sequence[Link], msgid: int, payloads: np.ndarray, targets: Sequence[int]) -> None:
+    """``links[k].send_payload(msgid, payloads[k], targets[k])`` for every k, the payloads (one message type,
+    wire order) as the rows of a byte array, and one compiled loop of ``sendto`` calls for the unsigned UDP
+    links. At 200 vehicles a control tick's setpoints cost 2 ms sent one by one from Python, most of it
+    not in the system calls."""
     spec = FAST[msgid]
+    payloads = np.ascontiguousarray(payloads, dtype=np.uint8)
+    if payloads.shape != (len(links), spec.size):
+        raise ValueError(f"{spec.name}: {len(links)} payloads of {spec.size} bytes expected, got {payloads.shape}")
     rows: list[int] = []
     dest: list[tuple[int, int, int]] = []
     seqs: list[int] = []
     for k, link in enumerate(links):
         d = link._fast_destination(targets[k]) if isinstance(link, Link) else None
         if d is None:
-            link.send_payload(msgid, payloads[k], targets[k])
+            link.send_payload(msgid, payloads[k].tobytes(), targets[k])
             continue
         mav = link.mav
         rows.append(k)
@@ -527,13 +537,12 @@ def send_payloads(links: Sequence[Link], msgid: int, payloads: Sequence[bytes], 
     if not rows:
         return
     m = len(rows)
-    d = np.array(dest, dtype=np.int64).reshape(m, 3)
-    body = np.frombuffer(bytearray(b"".join(payloads[k] for k in rows)), dtype=np.uint8).reshape(m, spec.size)
-    ids = np.array([(links[k].mav.srcSystem, links[k].mav.srcComponent) for k in rows], dtype=np.int64)
+    body = payloads if m == len(links) else payloads[rows]
+    d = np.array(dest, dtype=np.int64).reshape(m, 3).T.copy()  # contiguous rows: the types the kernel was built for
+    ids = np.array([(links[k].mav.srcSystem, links[k].mav.srcComponent) for k in rows], dtype=np.int64).T.copy()
     frames = np.zeros((m, spec.size + 12), dtype=np.uint8)
     lengths = np.zeros(m, dtype=np.int64)
     results = np.zeros(m, dtype=np.int64)
-    d, ids = d.T.copy(), ids.T.copy()  # contiguous rows: the argument types the kernel was compiled for
     telemetry.send_frames(d[0], d[1], d[2], np.array(seqs, dtype=np.int64), ids[0], ids[1], msgid,
                           spec.extra[0], body, frames, lengths, results)
     for j, k in enumerate(rows):

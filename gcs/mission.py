@@ -38,9 +38,9 @@ from typing import Any
 import numpy as np
 
 from control.frames import world_to_heading_frd
-from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, wait_until
+from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, velocity_payloads, wait_until
 from gcs.commands import CommandError
-from gcs.links import send_payloads
+from gcs.links import send_payload_rows
 from gcs.loop import Pacer, goto_velocity
 from gcs.rundir import RunDir, StatusLine
 from gcs.station import GroundStation, StartupError
@@ -600,10 +600,10 @@ class Mission:
                                   self.opt.hover_speed_m_s)
         if v_enu is not None:
             self._record_commands(t, v_enu)
-            frd = world_to_heading_frd(v_enu, yaws).tolist()
-            payloads = [a.velocity_payload(v, row, int(v.clock.now_s() * 1000))
-                        for v, a, row in zip(vs, self.adapters, frd, strict=True)]
-            send_payloads([v.link for v in vs], SETPOINT_MSG_ID, payloads, [v.sysid for v in vs])
+            frd = world_to_heading_frd(v_enu, yaws)
+            stamps_ms = [int(v.clock.now_s() * 1000) for v in vs]
+            send_payload_rows([v.link for v in vs], SETPOINT_MSG_ID,
+                              velocity_payloads(vs, self.adapters, frd, stamps_ms), [v.sysid for v in vs])
         self._log_row(t, p)
         if self.supervise:
             self._supervise(p, out)

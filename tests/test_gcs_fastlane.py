@@ -285,3 +285,23 @@ def test_a_table_grows_without_moving_its_rows():
     assert t.rows == 20 and len(t.f) >= 20
     assert t.f[rows, telemetry.POS_T].tolist() == pytest.approx([1.02 + 0.02 * r for r in rows], abs=1e-12)
     assert np.all(t.i[rows, telemetry.HAS_POS] == 1)
+
+
+def test_velocity_payloads_are_the_bytes_velocity_payload_packs_for_each_autopilot():
+    from gcs.adapters import PX4, velocity_payloads
+    from gcs.links import send_payload_rows
+
+    class V:
+        def __init__(self, sysid):
+            self.sysid = sysid
+
+    vs = [V(k + 1) for k in range(4)]
+    adapters = [ArduPilot(Commander()), PX4(Commander()), ArduPilot(Commander()), PX4(Commander())]
+    frd = np.array([[0.5, -1.0, 0.25], [1e-9, 0.0, -3.0], [12.5, 7.0, 0.0], [-0.1, 0.2, 0.3]])
+    stamps = np.array([0, 1000, 2**32 + 5, 123456789])
+    rows = velocity_payloads(vs, adapters, frd, stamps)
+    assert rows.shape == (4, 53)
+    for k in range(4):
+        assert rows[k].tobytes() == adapters[k].velocity_payload(vs[k], frd[k], int(stamps[k]))
+    with pytest.raises(ValueError, match="3 payloads of 53 bytes expected"):
+        send_payload_rows([None] * 3, SETPOINT_MSG_ID, rows, [1, 2, 3])
