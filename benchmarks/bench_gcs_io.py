@@ -457,7 +457,7 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
 
     from control.frames import world_to_heading_frd
     from gcs import telemetry
-    from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
+    from gcs.adapters import SETPOINT_MSG_ID, ArduPilot, velocity_payloads
     from gcs.codec import FAST, decode_datagram, pack_payload
     from gcs.commands import Commander
     from gcs.links import Link, new_codec, parse_url
@@ -629,13 +629,15 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
         fleet_positions(vs_shared, 0.02)
     row["tick_positions_ms"] = 1e3 * (time.perf_counter() - t) / reps
     frd = world_to_heading_frd(out.velocity_enu, yaws)
+    adapters = [adapter] * n
+    stamps = np.full(n, 1000)
     t = time.perf_counter()
     for _ in range(reps):
-        bufs = [pack_payload(links[k].mav, SETPOINT_MSG_ID, adapter.velocity_payload(v, frd[k], 1000))
-                for k, v in enumerate(vs)]
+        body = velocity_payloads(vs, adapters, frd, stamps)  # the ground station's setpoint payloads
     row["tick_encode_ms"] = 1e3 * (time.perf_counter() - t) / reps
+    bufs = [pack_payload(links[k].mav, SETPOINT_MSG_ID, body[k].tobytes()) for k in range(n)]  # framed
     t = time.perf_counter()
-    for _ in range(reps):
+    for _ in range(reps):  # Python's sendto, frame by frame
         for b in bufs:
             sock.sendto(b, dest)
         while True:  # keep the socket empty
@@ -646,9 +648,7 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
             except BlockingIOError:
                 break
     row["tick_sendto_ms"] = 1e3 * (time.perf_counter() - t) / reps
-    # the same frames by gcs.links.send_payloads' compiled loop
-    body = np.frombuffer(b"".join(adapter.velocity_payload(v, frd[k], 1000) for k, v in enumerate(vs)),
-                         dtype=np.uint8).reshape(n, -1)
+    # the same frames by gcs.links.send_payload_rows' compiled loop
     ip = telemetry.ipv4(dest[0])
     args = (np.full(n, sock.fileno()), np.full(n, ip), np.full(n, dest[1]), np.zeros(n, dtype=np.int64),
             np.arange(1, n + 1), np.ones(n, dtype=np.int64), SETPOINT_MSG_ID, FAST[SETPOINT_MSG_ID].extra[0], body,
@@ -701,7 +701,7 @@ def print_breakdown(r: dict) -> None:
           f"{r['vehicle_clock_add_us']:.1f} us per stamped message; VehicleState.handle of an object "
           f"{r['vehicle_handle_us']:.1f} us")
     print(f"  per 50 Hz tick: controller {r['tick_controller_ms']:.2f} ms, predicted positions "
-          f"{r['tick_positions_ms']:.2f} ms, setpoint encode {r['tick_encode_ms']:.2f} ms, "
+          f"{r['tick_positions_ms']:.2f} ms, setpoint payloads {r['tick_encode_ms']:.2f} ms, "
           f"sendto {r['tick_sendto_ms']:.2f} ms (by the compiled send loop, encode and sendto: "
           f"{r['tick_send_kernel_ms']:.2f} ms)")
 

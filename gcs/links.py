@@ -657,7 +657,12 @@ def after_receive(callback: Callable[[], None]) -> Callable[[], None]:
         raise RuntimeError("after_receive needs epoll (Linux)")
     hub = _UdpHub.of(asyncio.get_running_loop())
     hub.listeners.append(callback)
-    return lambda: callback in hub.listeners and hub.listeners.remove(callback)
+
+    def stop() -> None:
+        if callback in hub.listeners:
+            hub.listeners.remove(callback)
+
+    return stop
 
 
 class _UdpSocket:
