@@ -14,9 +14,9 @@ the same ones whenever the fast lane cannot take them exactly as the Python path
 
 A datagram takes the fast lane only if the socket's link allows it (unsigned UDP, a vehicle link
 of a ground station without forward links), it comes from the link's one known peer address, and
-every frame in it is an unsigned MAVLink 2 frame of GLOBAL_POSITION_INT, LOCAL_POSITION_NED or
-ATTITUDE with a good CRC, from a vehicle routed to that socket that nobody waits on for a message
-object. Otherwise the whole datagram goes to Python, and so does everything that socket receives
+every frame in it is an unsigned MAVLink 2 frame of GLOBAL_POSITION_INT, LOCAL_POSITION_NED,
+ATTITUDE or HEARTBEAT with a good CRC, from a vehicle routed to that socket that nobody waits on for a
+message object. Otherwise the whole datagram goes to Python, and so does everything that socket receives
 later in the same batch, so that each vehicle's messages are applied in the order they arrived.
 """
 
@@ -42,7 +42,12 @@ for _id, _fmt in _FORMATS.items():  # the kernel decodes these layouts by hand: 
     if _cls.unpacker.format != _fmt or list(_cls.orders) != list(range(len(_cls.orders))):
         raise ImportError(f"{_cls.msgname}: layout {_cls.unpacker.format} {_cls.orders} is not the one "
                           "gcs.telemetry decodes")
+if mavlink2.mavlink_map[mavlink2.MAVLINK_MSG_ID_HEARTBEAT].unpacker.format != "<IBBBBB":
+    raise ImportError("HEARTBEAT: not the layout gcs.telemetry decodes")
 PAYLOAD_LEN = 28  # all three
+MSG_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
+HEARTBEAT_LEN = 9
+CRC_EXTRA_HB = mavlink2.mavlink_map[MSG_HEARTBEAT].crc_extra
 CRC_EXTRA_GPI = mavlink2.mavlink_map[MSG_GLOBAL_POSITION_INT].crc_extra
 CRC_EXTRA_LPN = mavlink2.mavlink_map[MSG_LOCAL_POSITION_NED].crc_extra
 CRC_EXTRA_ATT = mavlink2.mavlink_map[MSG_ATTITUDE].crc_extra
@@ -65,12 +70,13 @@ REKEY_S = 5e-3
 # float columns of FleetTable.f
 (POS_X, POS_Y, POS_Z, VEL_X, VEL_Y, VEL_Z, POS_T, REL_ALT, YAW, ROLL, PITCH, YAW_RATE,
  WALL_GPI, WALL_LPN, WALL_ATT, OFF_X, OFF_Y, OFF_Z, LAT0, LON0, ALT0, EAST_PER_DEG, NORTH_PER_DEG,
- KEY_RATE, RATE, OFFSET, FIT_AT, MEAN_W, MEAN_V, C_WW, C_WV) = range(31)
-NF = 31
+ KEY_RATE, RATE, OFFSET, FIT_AT, MEAN_W, MEAN_V, C_WW, C_WV, WALL_HB) = range(32)
+NF = 32
 # integer columns of FleetTable.i
 (HAS_POS, POS_RX, REJ_GPI, REJ_LPN, REJ_ATT, LAST_SEQ, SEQ_LOST, SEQ_RX, GAPS_N, GAPS_HEAD, GAPS_SUM,
- USE_LOCAL, S_HEAD, S_N, P_HEAD, P_N, RESETS, WANTS) = range(18)
-NI = 18
+ USE_LOCAL, S_HEAD, S_N, P_HEAD, P_N, RESETS, WANTS,
+ HB_TYPE, HB_AUTOPILOT, HB_BASE_MODE, HB_CUSTOM_MODE, HB_STATUS, HB_COUNT, HB_WANTS) = range(25)
+NI = 25
 
 
 class FleetTable:
@@ -103,12 +109,12 @@ class FleetTable:
             self.gaps = np.concatenate([self.gaps, np.zeros((grow, LOSS_WINDOW_PACKETS), dtype=np.int64)])
         self.rows += 1
         f, i = self.f[row], self.i[row]
-        f[REL_ALT] = f[YAW] = f[WALL_GPI] = f[WALL_LPN] = f[WALL_ATT] = math.nan
+        f[REL_ALT] = f[YAW] = f[WALL_GPI] = f[WALL_LPN] = f[WALL_ATT] = f[WALL_HB] = math.nan
         f[LAT0], f[LON0], f[ALT0] = lat0_deg, lon0_deg, alt0_m
         f[EAST_PER_DEG], f[NORTH_PER_DEG] = metres_per_degree
         f[KEY_RATE] = f[RATE] = 1.0
         f[FIT_AT] = -math.inf
-        i[LAST_SEQ] = -1
+        i[LAST_SEQ] = i[HB_TYPE] = i[HB_AUTOPILOT] = -1
         if local_offset_enu is not None:
             i[USE_LOCAL] = 1
             f[OFF_X:OFF_Z + 1] = local_offset_enu
@@ -321,6 +327,21 @@ def apply(f, i, samples, peaks, gaps, row, msgid, component, seq, v, wall_s, win
     return OK
 
 
+@numba.njit(cache=True)
+def apply_heartbeat(f, i, gaps, row, component, seq, custom_mode, mav_type, autopilot, base_mode, system_status,
+                    wall_s):
+    """VehicleState.handle of a HEARTBEAT from the autopilot (component 1; the ground station ignores the
+    heartbeats of a vehicle's other components)."""
+    count_seq(i, gaps, row, component, seq)
+    f[row, WALL_HB] = wall_s
+    i[row, HB_CUSTOM_MODE] = custom_mode
+    i[row, HB_TYPE] = mav_type
+    i[row, HB_AUTOPILOT] = autopilot
+    i[row, HB_BASE_MODE] = base_mode
+    i[row, HB_STATUS] = system_status
+    i[row, HB_COUNT] += 1
+
+
 # -- the receive kernel -----------------------------------------------------------------------
 # libc, by symbol name (numba can cache these, unlike ctypes pointers); pointers pass as intp
 _P = types.intp
@@ -354,7 +375,11 @@ def _frame_ok(buf, k, end, slot_of, i):
     if total > end - k:
         return 0
     msgid = buf[k + 7] | (buf[k + 8] << 8) | (buf[k + 9] << 16)
-    if msgid == MSG_GLOBAL_POSITION_INT:
+    limit = PAYLOAD_LEN
+    if msgid == MSG_HEARTBEAT:
+        extra = CRC_EXTRA_HB
+        limit = HEARTBEAT_LEN
+    elif msgid == MSG_GLOBAL_POSITION_INT:
         extra = CRC_EXTRA_GPI
     elif msgid == MSG_LOCAL_POSITION_NED:
         extra = CRC_EXTRA_LPN
@@ -362,10 +387,10 @@ def _frame_ok(buf, k, end, slot_of, i):
         extra = CRC_EXTRA_ATT
     else:
         return 0
-    if plen > PAYLOAD_LEN:  # longer than the message: pymavlink's to judge
+    if plen > limit:  # longer than the message: pymavlink's to judge
         return 0
     row = slot_of[buf[k + 5]]
-    if row < 0 or i[row, WANTS]:
+    if row < 0 or i[row, WANTS] or (msgid == MSG_HEARTBEAT and i[row, HB_WANTS]):
         return 0
     crc = 0xFFFF
     for j in range(k + 1, k + 10 + plen):
@@ -384,6 +409,11 @@ def _apply_frame(buf, k, slot_of, f, i, samples, peaks, gaps, window_s, max_samp
     scratch[:plen] = buf[k + 10:k + 10 + plen]
     u32 = scratch[:PAYLOAD_LEN].view(np.uint32)
     v[0] = u32[0]
+    if msgid == MSG_HEARTBEAT:
+        if buf[k + 6] == 1:  # the autopilot's
+            apply_heartbeat(f, i, gaps, slot_of[buf[k + 5]], buf[k + 6], buf[k + 4], u32[0], scratch[4], scratch[5],
+                            scratch[6], scratch[7], wall_s)
+        return
     if msgid == MSG_GLOBAL_POSITION_INT:
         i32 = scratch[:20].view(np.int32)
         for j in range(1, 5):
@@ -634,6 +664,7 @@ def warm_up() -> None:
     t.apply(row, MSG_ATTITUDE, 1, 0, np.zeros(7), 0.0)
     t.clock_add(row, 1000, 0.5)
     count_seq(t.i, t.gaps, row, 1, 1)
+    apply_heartbeat(t.f, t.i, t.gaps, row, 1, 2, 0, 2, 3, 0, 3, 0.5)
     check(MSG_ATTITUDE, np.zeros(7))
     empty = np.zeros(0, dtype=np.int64)
     send_frames(empty, empty, empty, empty, empty, empty, 0, 0, np.zeros((0, 1), dtype=np.uint8),

@@ -234,12 +234,6 @@ class VehicleState:
         self._table: telemetry.FleetTable = table if table is not None else telemetry.FleetTable(1)
         self._row = self._table.allocate(plane.lat0_deg, plane.lon0_deg, plane.alt0_m, plane.metres_per_degree,
                                          local_offset_enu)
-        self.autopilot: int | None = None
-        self.mav_type: int | None = None
-        self.base_mode = 0
-        self.custom_mode = 0
-        self.system_status = 0
-        self.heartbeats = 0
         self.clock = VehicleClock(table=self._table, row=self._row)
         self._rejected_other: dict[str, int] = {}  # message type -> refused (the hot types count in the table)
         self.sensors_present = 0
@@ -333,6 +327,41 @@ class VehicleState:
     def seq_received(self) -> int:
         return self._i(telemetry.SEQ_RX)
 
+    # HEARTBEAT (the autopilot's: component 1)
+    @property
+    def autopilot(self) -> int | None:
+        v = self._i(telemetry.HB_AUTOPILOT)
+        return None if v < 0 else v
+
+    @property
+    def mav_type(self) -> int | None:
+        v = self._i(telemetry.HB_TYPE)
+        return None if v < 0 else v
+
+    @property
+    def base_mode(self) -> int:
+        return self._i(telemetry.HB_BASE_MODE)
+
+    @base_mode.setter
+    def base_mode(self, value: int) -> None:
+        self._table.i[self._row, telemetry.HB_BASE_MODE] = value
+
+    @property
+    def custom_mode(self) -> int:
+        return self._i(telemetry.HB_CUSTOM_MODE)
+
+    @custom_mode.setter
+    def custom_mode(self, value: int) -> None:
+        self._table.i[self._row, telemetry.HB_CUSTOM_MODE] = value
+
+    @property
+    def system_status(self) -> int:
+        return self._i(telemetry.HB_STATUS)
+
+    @property
+    def heartbeats(self) -> int:
+        return self._i(telemetry.HB_COUNT)
+
     @property
     def rejected(self) -> dict[str, int]:
         """Message type -> refused (invalid values)."""
@@ -392,6 +421,7 @@ class VehicleState:
     def next_heartbeat(self) -> asyncio.Future:
         fut = asyncio.get_running_loop().create_future()
         self._hb_waiters.append(fut)
+        self._table.i[self._row, telemetry.HB_WANTS] = 1  # heartbeats come to Python, which resolves it
         return fut
 
     def wait_message(self, msg_type: str, predicate: Any = None) -> asyncio.Future:
@@ -427,7 +457,13 @@ class VehicleState:
         if hot is not None:  # the same path as the ground station's decoder takes without an object
             self.handle_fields(hot.msgid, msg.get_srcComponent(), msg.get_seq(), hot.values(msg), wall, msg)
             return
-        self._count_seq(msg.get_srcComponent(), msg.get_seq())
+        if mtype == "HEARTBEAT":  # gcs.telemetry.apply_heartbeat, the update the receive kernel makes
+            t = self._table
+            telemetry.apply_heartbeat(t.f, t.i, t.gaps, self._row, msg.get_srcComponent(), msg.get_seq(),
+                                      msg.custom_mode, msg.type, msg.autopilot, msg.base_mode, msg.system_status,
+                                      wall)
+        else:
+            self._count_seq(msg.get_srcComponent(), msg.get_seq())
         check, handler = _HANDLERS.get(mtype, _NO_HANDLER)
         if check is not None and check(msg) is not None:
             self._rejected_other[mtype] = self._rejected_other.get(mtype, 0) + 1
@@ -435,7 +471,8 @@ class VehicleState:
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None:
             self.clock.add(tb, wall)
-        self._last_wall_other[mtype] = wall
+        if mtype != "HEARTBEAT":
+            self._last_wall_other[mtype] = wall
         if handler is not None:
             handler(self, msg)
         if self._msg_waiters:
@@ -471,13 +508,8 @@ class VehicleState:
         self._table.i[self._row, telemetry.WANTS] = bool(keep)
 
     def _on_heartbeat(self, msg: Any) -> None:
-        self.autopilot = msg.autopilot
-        self.mav_type = msg.type
-        self.base_mode = msg.base_mode
-        self.custom_mode = msg.custom_mode
-        self.system_status = msg.system_status
-        self.heartbeats += 1
         waiters, self._hb_waiters = self._hb_waiters, []
+        self._table.i[self._row, telemetry.HB_WANTS] = 0
         for fut in waiters:
             if not fut.done():
                 fut.set_result(msg)
@@ -560,7 +592,7 @@ _FIELD_IDS = {msgid: _Hot(msgid, name, mavlink2.mavlink_map[msgid].fieldnames)
 _REJECTED_COLUMNS = (("GLOBAL_POSITION_INT", telemetry.REJ_GPI), ("LOCAL_POSITION_NED", telemetry.REJ_LPN),
                      ("ATTITUDE", telemetry.REJ_ATT))
 _WALL_COLUMNS = (("GLOBAL_POSITION_INT", telemetry.WALL_GPI), ("LOCAL_POSITION_NED", telemetry.WALL_LPN),
-                 ("ATTITUDE", telemetry.WALL_ATT))
+                 ("ATTITUDE", telemetry.WALL_ATT), ("HEARTBEAT", telemetry.WALL_HB))
 _FIELD_TYPES = {h.name: h for h in _FIELD_IDS.values()}
 FIELD_MESSAGE_IDS = frozenset(_FIELD_IDS)  # what the ground station may hand to handle_fields
 

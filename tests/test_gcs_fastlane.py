@@ -25,13 +25,15 @@ PLANE = TangentPlane(47.0, 8.0, 400.0)
 
 
 def _datagrams(sysid: int = 1, n: int = 60, t0_ms: int = 1000, enu=(3.0, 4.0, 5.0)) -> list[bytes]:
-    """A vehicle's telemetry: GLOBAL_POSITION_INT + ATTITUDE every 20 ms, a HEARTBEAT every tenth datagram,
-    one refused ATTITUDE (NaN) and one datagram lost (the sequence numbers tell)."""
+    """A vehicle's telemetry: GLOBAL_POSITION_INT + ATTITUDE every 20 ms, a HEARTBEAT every tenth datagram
+    (its custom mode counting up), a gimbal's HEARTBEAT (component 154: not the autopilot's), one refused
+    ATTITUDE (NaN) and one datagram lost (the sequence numbers tell)."""
     lat, lon, alt = PLANE.to_geodetic(np.array(enu))
     tx = m2.MAVLink(None, sysid, 1)
+    gimbal = m2.MAVLink(None, sysid, 154)
     out = []
     for k in range(n):
-        msgs = [m2.MAVLink_heartbeat_message(2, 3, 128 | 1, 4, 4, 3)] if k % 10 == 0 else []
+        msgs = [m2.MAVLink_heartbeat_message(2, 3, 128 | 1, 4 + k, 4, 3)] if k % 10 == 0 else []
         msgs += [m2.MAVLink_global_position_int_message(t0_ms + 20 * k, round(lat * 1e7), round(lon * 1e7),
                                                         round(alt * 1000), 5000, 100 + k, -200, -50, 0),
                  m2.MAVLink_attitude_message(t0_ms + 20 * k, 0.1, -0.2, 1.2 + 0.001 * k, 0, 0, 0.05)]
@@ -41,6 +43,8 @@ def _datagrams(sysid: int = 1, n: int = 60, t0_ms: int = 1000, enu=(3.0, 4.0, 5.
         for m in msgs:
             buf += m.pack(tx)
             tx.seq = (tx.seq + 1) % 256
+        if k == 15:
+            buf += m2.MAVLink_heartbeat_message(26, 8, 0, 77, 0, 3).pack(gimbal)
         if k != 40:
             out.append(buf)
     return out
@@ -51,7 +55,8 @@ def _state(station: GroundStation, sysid: int = 1) -> tuple:
     return (v.position_enu.tolist(), v.velocity_enu.tolist(), v.position_t_s, v.relative_alt_m, v.yaw_ned_rad,
             v.roll_rad, v.pitch_rad, v.yaw_rate_rad_s, v.positions_received, v.seq_lost, v.seq_received,
             v.recent_loss, v.rejected, v.clock.latest_s, len(v.clock._samples), v.heartbeats, v.base_mode,
-            v.link.rx_messages, v.link.rx_bad, sorted(v.last_wall))
+            v.custom_mode, v.autopilot, v.mav_type, v.system_status, v.link.rx_messages, v.link.rx_bad,
+            sorted(v.last_wall))
 
 
 def _python_path(datagrams: list[bytes]) -> GroundStation:
@@ -102,9 +107,11 @@ def test_the_kernel_leaves_the_same_state_as_the_python_path():
     got, fast, rx_after_close = asyncio.run(main())
     assert got == ref
     assert ref[9] == 3 and ref[12] == {"ATTITUDE": 1} and ref[8] == 59
-    # every datagram without a heartbeat is the kernel's (59 arrive, 5 with a heartbeat), two messages each
-    assert fast == 2 * (59 - 5)
-    assert rx_after_close == got[17]  # the kernel's count stays with the link after its socket is gone
+    assert ref[15] == 5 and ref[17] == 4 + 50 and ref[18] == 3 and ref[19] == 2  # the autopilot's heartbeats only
+    # 59 datagrams arrive: 118 telemetry messages, 5 heartbeats, the gimbal's and the refused attitude; all
+    # but the first datagram (the discovery, 3 messages) are the kernel's
+    assert got[21] == 125 and fast == 125 - 3
+    assert rx_after_close == got[21]  # the kernel's count stays with the link after its socket is gone
 
 
 def test_a_batch_keeps_each_vehicles_order_when_part_of_it_goes_to_python():
@@ -139,8 +146,8 @@ def test_corrupt_signed_and_mavlink1_datagrams_go_to_python_and_are_counted_ther
 
     got, fast = asyncio.run(main())
     assert got == ref
-    assert fast == 2 * 2  # the two good datagrams without a heartbeat; everything after them is pymavlink's
-    assert got[18] >= 2  # bad CRC and the cut frame: BAD_DATA
+    assert fast == 2 * 2  # the two good datagrams after the discovery; everything after them is pymavlink's
+    assert got[22] >= 2  # bad CRC and the cut frame: BAD_DATA
 
 
 def test_a_message_waiter_gets_its_object_and_the_vehicle_returns_to_the_kernel():
@@ -150,15 +157,17 @@ def test_a_message_waiter_gets_its_object_and_the_vehicle_returns_to_the_kernel(
     async def before(station):
         v = station.by_sysid[1]
         box["fut"] = v.wait_message("ATTITUDE", lambda m: m.time_boot_ms >= 1100)
+        box["hb"] = v.next_heartbeat()
         box["table"], box["row"] = v.fleet_row
 
     async def main():
         station, link = await _over_udp(38030, data, before=before)
-        return box["fut"].result(), _fast_count(link)
+        return box["fut"].result(), box["hb"].result(), _fast_count(link)
 
-    msg, fast = asyncio.run(main())
+    msg, hb, fast = asyncio.run(main())
     assert msg.get_type() == "ATTITUDE" and msg.time_boot_ms == 1100
-    assert box["table"].i[box["row"], telemetry.WANTS] == 0
+    assert hb.get_type() == "HEARTBEAT" and hb.custom_mode == 14  # the one at k = 10
+    assert box["table"].i[box["row"], telemetry.WANTS] == 0 and box["table"].i[box["row"], telemetry.HB_WANTS] == 0
     assert fast > 40  # back on the fast lane after the waiter had its message
 
 
@@ -179,9 +188,9 @@ def test_every_frame_the_kernel_takes_is_in_the_tlog(tmp_path):
     seen = {"from_vehicle": 0, "to_vehicle": 0}
     while (m := mlog.recv_msg()) is not None:
         seen["from_vehicle" if m.get_srcSystem() == 1 else "to_vehicle"] += 1
-    assert seen["from_vehicle"] == rx == 2 * 30 + 3  # 30 datagrams, 3 of them with a heartbeat
+    assert seen["from_vehicle"] == rx == 2 * 30 + 3 + 1  # 30 datagrams, 3 heartbeats, the gimbal's
     assert seen["to_vehicle"] == tx
-    assert fast == 2 * 27
+    assert fast == rx - 3  # all but the discovery datagram
 
 
 def test_two_vehicles_on_one_port_from_two_addresses_are_both_right():
