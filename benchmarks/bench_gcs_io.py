@@ -599,7 +599,7 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     kernel(flat_data())  # compile, discovery
     while frame[0] < 500:
         kernel(flat_data())
-    kernel_us = per_msg(kernel, flat_data) * n_msgs / taken[0]  # per message it took (those without a heartbeat)
+    kernel_us = per_msg(kernel, flat_data) * n_msgs / taken[0]  # per message it took
 
     n_stamped = 2 * n * frames
     row = {"area": "gcs_io", "kind": "breakdown", "vehicles": n, "messages": n_msgs,
@@ -693,8 +693,8 @@ def print_breakdown(r: dict) -> None:
     print(f"Where our ground station's time goes, in-process on the same datagrams ({r['vehicles']} vehicles, "
           f"{r['messages']} messages; best of 5 passes)")
     print(f"  per message: receive kernel (gcs.telemetry: frame checks, CRC, value checks, clock, update; without "
-          f"the recvfrom) {r['kernel_us']:.2f} us, for the {100 * r['kernel_share']:.0f}% of messages in datagrams "
-          f"without a heartbeat; the rest go to the Python path:")
+          f"the recvfrom) {r['kernel_us']:.2f} us; it takes {100 * r['kernel_share']:.0f}% of these messages, and the "
+          f"rest, like everything on links it does not serve, go to the Python path:")
     print(f"  per message: Link.feed + routing + VehicleState update {r['feed_route_handle_us']:.1f} us, of which "
           f"decoding {r['codec_values_us']:.1f} us (gcs.codec; as pymavlink objects {r['codec_objects_us']:.1f} us; "
           f"pymavlink's parse_buffer {r['parse_buffer_us']:.1f} us) and VehicleClock.add "
