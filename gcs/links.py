@@ -652,7 +652,8 @@ class _UdpHub:
 
 def after_receive(callback: Callable[[], None]) -> Callable[[], None]:
     """Call ``callback()`` after every batch of datagrams the running loop's UDP links take in (once the
-    hot telemetry is in the vehicles' state); returns the function that stops it. Linux (epoll) only."""
+    hot telemetry is in the vehicles' state), until it is stopped (the function returned) or the loop's
+    last UDP link closes. Linux (epoll) only."""
     if not hasattr(select, "epoll"):
         raise RuntimeError("after_receive needs epoll (Linux)")
     hub = _UdpHub.of(asyncio.get_running_loop())
