@@ -640,13 +640,7 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     for _ in range(reps):  # Python's sendto, frame by frame
         for b in bufs:
             sock.sendto(b, dest)
-        while True:  # keep the socket empty
-            sock.setblocking(False)
-            try:
-                while True:
-                    sock.recv(2048)
-            except BlockingIOError:
-                break
+        _drain(sock)
     row["tick_sendto_ms"] = 1e3 * (time.perf_counter() - t) / reps
     # the same frames by gcs.links.send_payload_rows' compiled loop
     ip = telemetry.ipv4(dest[0])
@@ -657,14 +651,20 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     t = time.perf_counter()
     for _ in range(reps):
         telemetry.send_frames(*args)
-        try:
-            while True:
-                sock.recv(2048)
-        except BlockingIOError:
-            pass
+        _drain(sock)
     row["tick_send_kernel_ms"] = 1e3 * (time.perf_counter() - t) / reps
     sock.close()
     return row
+
+
+def _drain(sock: socket.socket) -> None:
+    """Empty a socket that receives what the breakdown sends (so its buffer never fills)."""
+    sock.setblocking(False)
+    try:
+        while True:
+            sock.recv(2048)
+    except BlockingIOError:
+        pass
 
 
 def _take_all_kernel():

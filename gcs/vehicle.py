@@ -85,13 +85,6 @@ MAX_PREDICT_S = 0.2  # a position is extrapolated with its velocity at most this
 LOSS_WINDOW_PACKETS = telemetry.LOSS_WINDOW_PACKETS  # sequence-number loss estimate over this many arrivals
 
 
-def _finite(*xs: Any) -> bool:
-    try:
-        return all(map(math.isfinite, xs))
-    except (TypeError, ValueError, OverflowError):
-        return False
-
-
 # The hot telemetry is checked (gcs.telemetry.check) and applied as values in the message's field
 # order (what gcs.codec decodes without building a message object): (time_boot_ms, lat, lon, alt,
 # relative_alt, vx, vy, vz, hdg), (time_boot_ms, x, y, z, vx, vy, vz) and (time_boot_ms, roll, pitch,
@@ -265,28 +258,14 @@ class VehicleState:
             return None
         return self._table.f[self._row, telemetry.POS_X:telemetry.POS_Z + 1].copy()
 
-    @position_enu.setter
-    def position_enu(self, value: np.ndarray | None) -> None:
-        self._table.i[self._row, telemetry.HAS_POS] = value is not None
-        if value is not None:
-            self._table.f[self._row, telemetry.POS_X:telemetry.POS_Z + 1] = value
-
     @property
     def velocity_enu(self) -> np.ndarray:
         return self._table.f[self._row, telemetry.VEL_X:telemetry.VEL_Z + 1].copy()
-
-    @velocity_enu.setter
-    def velocity_enu(self, value: np.ndarray) -> None:
-        self._table.f[self._row, telemetry.VEL_X:telemetry.VEL_Z + 1] = value
 
     @property
     def position_t_s(self) -> float:
         """Vehicle time of the position sample."""
         return self._f(telemetry.POS_T)
-
-    @position_t_s.setter
-    def position_t_s(self, value: float) -> None:
-        self._table.f[self._row, telemetry.POS_T] = value
 
     @property
     def positions_received(self) -> int:
@@ -301,10 +280,6 @@ class VehicleState:
     def yaw_ned_rad(self) -> float | None:
         v = self._f(telemetry.YAW)
         return None if math.isnan(v) else v
-
-    @yaw_ned_rad.setter
-    def yaw_ned_rad(self, value: float | None) -> None:
-        self._table.f[self._row, telemetry.YAW] = math.nan if value is None else value
 
     @property
     def roll_rad(self) -> float:
@@ -342,17 +317,9 @@ class VehicleState:
     def base_mode(self) -> int:
         return self._i(telemetry.HB_BASE_MODE)
 
-    @base_mode.setter
-    def base_mode(self, value: int) -> None:
-        self._table.i[self._row, telemetry.HB_BASE_MODE] = value
-
     @property
     def custom_mode(self) -> int:
         return self._i(telemetry.HB_CUSTOM_MODE)
-
-    @custom_mode.setter
-    def custom_mode(self, value: int) -> None:
-        self._table.i[self._row, telemetry.HB_CUSTOM_MODE] = value
 
     @property
     def system_status(self) -> int:
@@ -483,9 +450,7 @@ class VehicleState:
         """GLOBAL_POSITION_INT, LOCAL_POSITION_NED or ATTITUDE as its values in field order (``msg``: the
         message object, if there is one, for :meth:`wait_message`): :func:`gcs.telemetry.apply`, the
         update the receive kernel makes."""
-        t = self._table
-        refused = telemetry.apply(t.f, t.i, t.samples, t.peaks, t.gaps, self._row, msgid, component, seq,
-                                  _hot_values(values, msgid), wall_s, t.window_s, t.max_samples)
+        refused = self._table.apply(self._row, msgid, component, seq, _hot_values(values, msgid), wall_s)
         if not refused and self._msg_waiters and msg is not None:
             self._wake_waiters(_FIELD_IDS[msgid].name, msg)
 
