@@ -120,7 +120,7 @@ class Mission:
         self.hover_targets: np.ndarray | None = None
         self.supervise = False
         self.check_modes = False
-        self.t_engage: float | None = None  # leader clock at engagement
+        self.t_engage: float | None = None  # leader clock at the first formation tick (t = 0 of rho)
         self.t_first_tick: float | None = None
         self.t_land: float | None = None  # mission time when landing began
         self.complete_t: float | None = None
@@ -420,7 +420,9 @@ class Mission:
         if problems:
             raise MissionAbort(Level.HOLD, "PPC bounds violated at t = 0: " + "; ".join(problems))
 
-        self.t_engage = self.pacer.dt_s * math.ceil(vs[0].clock.now_s() / self.pacer.dt_s)
+        # t = 0 of rho(t) is the first tick that flies the formation (see _tick), not a tick planned
+        # here: a tick skipped under load would otherwise start the run late
+        self.t_engage = None
         self.ctrl.engage(0.0)
         self.stream_mode = "formation"
         self._enter(Phase.ENGAGED, f"formation engaged (t = 0 of rho(t)); feed-forward "
@@ -573,8 +575,8 @@ class Mission:
         v_enu: np.ndarray | None = None
         if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
             mode = None  # cannot command without every position and heading (the supervisor acts)
-        if mode == "formation" and t < self.t_engage - 1e-9:
-            mode = "hover"  # a late tick from before engagement: rho(t) starts at t = 0, not before
+        if mode == "formation" and self.t_engage is None:
+            self.t_engage = t
         if mode == "formation":
             tm = t - self.t_engage
             u = self.human.velocity_enu(vs[0].yaw_ned_rad) if self.human is not None else np.zeros(3)

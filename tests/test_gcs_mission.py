@@ -105,7 +105,7 @@ def test_short_mission_completes_lands_and_writes_run_dir(missions, autopilot, p
     traj = read_csv(out / "trajectory.csv")
     assert set(traj[:, 1].astype(int)) == set(range(5))
     t_vals = np.unique(traj[:, 0])
-    assert 0.0 <= t_vals[0] < 0.1 and t_vals[-1] == pytest.approx(summary["t_land_s"], abs=0.5)
+    assert t_vals[0] == 0.0 and t_vals[-1] == pytest.approx(summary["t_land_s"], abs=0.5)
     cent = np.array([traj[traj[:, 0] == t][:, 2:5].mean(axis=0) for t in t_vals[t_vals >= 0]])
     assert np.min(np.linalg.norm(cent - wp, axis=1)) <= 1.0
     edges = read_csv(out / "edges.csv")
