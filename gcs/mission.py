@@ -425,7 +425,7 @@ class Mission:
         self.t_engage = None
         self.ctrl.engage(0.0)
         self.stream_mode = "formation"
-        self._enter(Phase.ENGAGED, f"formation engaged (t = 0 of rho(t)); feed-forward "
+        self._enter(Phase.ENGAGED, f"formation engaged (its next tick is t = 0 of rho(t)); feed-forward "
                                    f"{sc.formation.feedforward}; {len(self.waypoints_reached)} waypoints")
         limit = sc.simulation.max_duration_s
         await wait_until(vs[0], lambda: self.complete_t is not None, limit, "last waypoint")
