@@ -474,17 +474,29 @@ class Fleet:
         rad = np.asarray(radii_m, dtype=float).reshape(-1)
         if rad.shape[0] != obs.shape[0]:
             raise ValueError(f"{obs.shape[0]} obstacles but {rad.shape[0]} radii")
-        r = self.params.radius_m
-        out: list[tuple[int, str]] = []
-        p = self._pos
-        if obs.shape[0]:
-            d = np.linalg.norm(p[:, None, :] - obs[None, :, :], axis=2)
-            for i, k in zip(*np.nonzero(d < rad[None, :] + r), strict=True):
-                out.append((int(i), f"obstacle {int(k)}"))
-        if self.n > 1:
-            dv = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
-            ii, jj = np.nonzero(np.triu(dv < 2.0 * r, k=1))
-            for i, j in zip(ii, jj, strict=True):
-                out.append((int(i), f"vehicle {int(j)}"))
+        pairs = _overlaps(self._pos, obs, rad, float(self.params.radius_m))
+        out = [(i, f"vehicle {k}" if k >= 0 else f"obstacle {-1 - k}") for i, k in pairs.tolist()]
         out.sort()
         return out
+
+
+@numba.njit(cache=True)
+def _overlaps(p: np.ndarray, obs: np.ndarray, rad: np.ndarray, r: float) -> np.ndarray:
+    # the server checks contacts every chunk: at 200 vehicles the (n, n, 3) numpy version was 1.8 ms
+    # of each 10 ms chunk. Rows (i, j) for vehicle pairs i < j, (i, -1 - k) for obstacle k.
+    n, m = p.shape[0], obs.shape[0]
+    out = []
+    for i in range(n):
+        for k in range(m):
+            lim = rad[k] + r
+            dx, dy, dz = p[i, 0] - obs[k, 0], p[i, 1] - obs[k, 1], p[i, 2] - obs[k, 2]
+            if dx * dx + dy * dy + dz * dz < lim * lim:
+                out.append((i, -1 - k))
+        for j in range(i + 1, n):
+            dx, dy, dz = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1], p[i, 2] - p[j, 2]
+            if dx * dx + dy * dy + dz * dz < 4.0 * r * r:
+                out.append((i, j))
+    res = np.empty((len(out), 2), dtype=np.int64)
+    for q in range(len(out)):
+        res[q, 0], res[q, 1] = out[q]
+    return res

@@ -274,7 +274,7 @@ class SimServer:
             self._emit(None, "impairment", {"spec": self.impairment.describe(), "vehicles": self._impaired,
                                             "time": "simulated"})
         # load (or compile) the physics kernel now, on a throwaway fleet, so the first chunk of the
-        # real-time loop does not start seconds late
+        # real-time loop does not start seconds late (the first _after_chunk loads the contact kernel)
         Fleet(self.vehicle_params, np.zeros((1, 3)), physics_hz=self.fleet.physics_hz).step(1)
         self._after_chunk()  # t = 0: state snapshot, boot heartbeats, first log row
 

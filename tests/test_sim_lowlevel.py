@@ -349,6 +349,20 @@ def test_contacts_between_vehicles_and_with_obstacles():
         f.contacts(obstacles, radii[:1])
 
 
+def test_contacts_match_brute_force_distances_for_a_crowd():
+    rng = np.random.default_rng(7)
+    r = P.radius_m
+    f = Fleet(P, rng.uniform([-4.0, -4.0, -8.0], [4.0, 4.0, -0.5], (200, 3)))  # NED, above the floor
+    pos = f.pos_ned
+    obstacles, radii = rng.uniform([-5.0, -5.0, -8.0], [5.0, 5.0, 0.0], (6, 3)), rng.uniform(0.3, 1.5, 6)
+    d_obs = np.linalg.norm(pos[:, None] - obstacles[None], axis=2)
+    close = np.triu(np.linalg.norm(pos[:, None] - pos[None], axis=2) < 2 * r, 1)
+    want = sorted([(int(i), f"obstacle {int(k)}") for i, k in zip(*np.nonzero(d_obs < radii + r), strict=True)]
+                  + [(int(i), f"vehicle {int(j)}") for i, j in zip(*np.nonzero(close), strict=True)])
+    got = f.contacts(obstacles, radii)
+    assert got == want and sum(w.startswith("vehicle") for _, w in got) > 10 and len(got) > 30
+
+
 def test_same_seed_same_flight():
     wind = WindModel(mean_ned_m_s=(2.0, 1.0, 0.0), gust_std_m_s=1.0, shared_gusts=False)
 

@@ -278,6 +278,7 @@ class Autopilot:
         self._hb_now = True
         self.streams: dict[str, float] = {}  # name -> interval s (only active streams)
         self._next_due: dict[str, float] = {}
+        self._first_due = 0.0  # the earliest of _next_due: most chunks send no stream
         if stream_on_boot:
             for name in BOOT_STREAMS:
                 self._set_stream(name, 1.0 / STREAMS[name][1])
@@ -580,7 +581,8 @@ class Autopilot:
             return
         interval_s = max(interval_s, 1.0 / MAX_STREAM_HZ)
         self.streams[name] = interval_s
-        self._next_due[name] = self.t + (self.index * 0.001) % interval_s  # spread vehicles a little
+        self._next_due[name] = due = self.t + (self.index * 0.001) % interval_s  # spread vehicles a little
+        self._first_due = min(self._first_due, due)
 
     def on_REQUEST_DATA_STREAM(self, msg: Any, src: tuple[int, int]) -> None:
         if not self.for_me(msg.target_system, msg.target_component):
@@ -824,12 +826,17 @@ class Autopilot:
             self.send_heartbeat()
             self._hb_now = False
             self._hb_due = t + 1.0
+        if t + 1e-9 < self._first_due:
+            return
+        first = math.inf
         for name, iv in self.streams.items():
             due = self._next_due[name]
             if t + 1e-9 >= due:
                 getattr(self, "send_" + name)()
                 due += iv
-                self._next_due[name] = due if due > t else t + iv
+                self._next_due[name] = due = due if due > t else t + iv
+            first = min(first, due)
+        self._first_due = first
 
     def send_heartbeat(self) -> None:
         base, custom, status = self.heartbeat_fields()
