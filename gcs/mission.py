@@ -420,9 +420,8 @@ class Mission:
         if problems:
             raise MissionAbort(Level.HOLD, "PPC bounds violated at t = 0: " + "; ".join(problems))
 
-        # t = 0 of rho(t) is the first tick that flies the formation (see _tick), not a tick planned
-        # here: a tick skipped under load would otherwise start the run late
-        self.t_engage = None
+        # t = 0 of rho(t) is the first tick that flies the formation (_tick sets t_engage), not a tick
+        # planned here: a tick skipped under load would otherwise start the run late
         self.ctrl.engage(0.0)
         self.stream_mode = "formation"
         self._enter(Phase.ENGAGED, f"formation engaged (its next tick is t = 0 of rho(t)); feed-forward "
