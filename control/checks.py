@@ -1,8 +1,8 @@
 """Can this scenario be flown? Every assumption of the paper's method checked, with numbers.
 
-``check_scenario(scenario)`` returns one :class:`Finding` per check. The scenario is the frozen
-object of :mod:`formation.config`; only its attributes are read (this module does not import
-``formation`` at run time, so ``control`` stays free of I/O).
+``check_all(spec)`` returns one :class:`Finding` per check. ``spec`` is a :class:`CheckSpec`: the
+scenario as plain numbers and arrays, built by :func:`scenario.adapt.check_spec` (``control`` imports
+nothing of ours and knows no file format; the finding texts name the scenario keys to change).
 
 What is checked and why (paper sections 2.3-3.2, ERRATA.md):
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -40,9 +40,6 @@ from control.rigidity import (
     rigidity_rank,
     triangle_violations,
 )
-
-if TYPE_CHECKING:  # hints only: control must not depend on the app layer at import time
-    from formation.config import Scenario
 
 SEVERITIES = ("pass", "warn", "fail")
 #: raw eq. 10 speed below this fraction of max_speed_m_s counts as a stall (ERRATA)
@@ -113,50 +110,50 @@ def _obs(m: int) -> str:
 
 
 @dataclass(frozen=True)
-class _Spec:
-    """The scenario as arrays."""
+class CheckSpec:
+    """What the checks read: a scenario as numbers and arrays (mission ENU metres, seconds).
 
-    n: int
-    edges: np.ndarray  # (l, 2)
-    d_star: np.ndarray  # (l,)
-    d_low: float
-    d_up: float
-    rho_inf: float
-    r_c: float
-    upper_bound: str
-    offsets: np.ndarray | None  # (n, 3) relative to the leader
-    wall_center: np.ndarray
-    wall_radius: float
-    floor_z: float
+    Field names follow the paper; the comment names the scenario key each comes from.
+    """
+
+    n: int  # vehicles.count
+    edges: np.ndarray  # (l, 2) formation.edges i, j
+    d_star: np.ndarray  # (l,) desired distances d*_ij
+    d_low: float  # formation.d_low_m (eq. 15-16)
+    d_up: float  # formation.d_up_m (eq. 15-17)
+    rho_inf: float  # formation.rho_inf_m
+    r_c: float  # formation.enclosing_radius_m
+    upper_bound: str  # formation.upper_bound: "corrected" or "as_printed"
+    offsets: np.ndarray | None  # (n, 3) formation.offsets_m, relative to the leader
+    wall_center: np.ndarray  # workspace.center_m
+    wall_radius: float  # workspace.radius_m
+    floor_z: float  # workspace.floor_z_m
     obs_centers: np.ndarray  # (M, 3)
     obs_radii: np.ndarray  # (M,)
-    start: np.ndarray
-    waypoints: np.ndarray  # (W, 3)
-
-
-def _spec(s: Scenario) -> _Spec:
-    f, w, nv = s.formation, s.workspace, s.navigation
-    offsets = None if f.offsets_m is None else np.asarray(f.offsets_m, dtype=float)
-    return _Spec(
-        n=int(s.n_vehicles),
-        edges=np.array([[e.i, e.j] for e in f.edges], dtype=int).reshape(-1, 2),
-        d_star=np.array([e.distance_m for e in f.edges], dtype=float),
-        d_low=float(f.d_low_m), d_up=float(f.d_up_m), rho_inf=float(f.rho_inf_m),
-        r_c=float(f.enclosing_radius_m), upper_bound=str(f.upper_bound), offsets=offsets,
-        wall_center=np.asarray(w.center_m, dtype=float), wall_radius=float(w.radius_m),
-        floor_z=float(w.floor_z_m),
-        obs_centers=np.array([o.center_m for o in w.obstacles], dtype=float).reshape(-1, 3),
-        obs_radii=np.array([o.radius_m for o in w.obstacles], dtype=float),
-        start=np.asarray(nv.start_m, dtype=float),
-        waypoints=np.asarray(nv.waypoints_m, dtype=float).reshape(-1, 3),
-    )
+    start: np.ndarray  # navigation.start_m
+    waypoints: np.ndarray  # (W, 3) navigation.waypoints_m
+    k: float  # navigation.k (eq. 8)
+    k_nf: float  # navigation.k_nf (eq. 10)
+    normalize: bool  # navigation.normalize
+    max_speed: float  # navigation.max_speed_m_s
+    waypoint_tolerance: float  # navigation.waypoint_tolerance_m
+    horizon_s: float  # simulation.max_duration_s
+    radius: float  # vehicles.radius_m
+    sigma: float  # vehicles.position_sigma_m
+    brake_accel: float  # vehicles.brake_accel_m_s2
+    vehicle_max_speed: float  # navigation.vehicle_max_speed_m_s
+    contact_margin: float  # safety.contact_margin_m
+    setpoint_timeout_s: float  # safety.setpoint_timeout_s
+    stale_telemetry_s: float  # safety.stale_telemetry_s
+    max_relative_speed: float  # safety.max_relative_speed_m_s
+    rate_hz: float  # gcs.rate_hz
 
 
 # ---------------------------------------------------------------------------------------------
 # Formation (section 2.3, eq. 3-6)
 
 
-def _check_infinitesimal(sp: _Spec, desired: np.ndarray, where: str) -> Finding:
+def _check_infinitesimal(sp: CheckSpec, desired: np.ndarray, where: str) -> Finding:
     need = rigid_rank(sp.n)
     rank, s_min = rigidity_rank(desired, sp.edges)
     values: dict[str, Any] = {"rank": rank, "required_rank": need, "sigma_min": s_min}
@@ -172,7 +169,7 @@ def _check_infinitesimal(sp: _Spec, desired: np.ndarray, where: str) -> Finding:
     return Finding("infinitesimal_rigidity", "pass" if ok else "fail", detail, values)
 
 
-def _check_minimal(sp: _Spec, desired: np.ndarray, n_flips: int) -> Finding:
+def _check_minimal(sp: CheckSpec, desired: np.ndarray, n_flips: int) -> Finding:
     need = rigid_rank(sp.n)
     l = len(sp.edges)
     rank, _ = rigidity_rank(desired, sp.edges)
@@ -194,7 +191,7 @@ def _check_minimal(sp: _Spec, desired: np.ndarray, n_flips: int) -> Finding:
                    f"kept on purpose, {flips}; the bounds of eq. 15 must be shown in closed loop", values)
 
 
-def _check_realizable(sp: _Spec, p: np.ndarray, res: np.ndarray) -> Finding:
+def _check_realizable(sp: CheckSpec, p: np.ndarray, res: np.ndarray) -> Finding:
     worst = np.argsort(-np.abs(res))
     max_res = float(np.max(np.abs(res))) if len(res) else 0.0
     per_edge = [{"i": int(sp.edges[k, 0]), "j": int(sp.edges[k, 1]), "d_star_m": float(sp.d_star[k]),
@@ -216,7 +213,7 @@ def _check_realizable(sp: _Spec, p: np.ndarray, res: np.ndarray) -> Finding:
     return Finding("realizability", "fail", detail, values)
 
 
-def _check_flips(sp: _Spec, desired: np.ndarray, flips: list, realizable: bool) -> Finding:
+def _check_flips(sp: CheckSpec, desired: np.ndarray, flips: list, realizable: bool) -> Finding:
     at = "" if realizable else " (at the best-fit realization: the distances are not realizable)"
     values: dict[str, Any] = {"enclosing_radius_m": sp.r_c, "ambiguities": [
         {"vertex": a.vertex, "moved_m": a.moved_m, "plane_distance_m": a.plane_distance_m,
@@ -251,7 +248,7 @@ def rho_up0(d_star: np.ndarray, d_low: float, d_up: float, rho_inf: float, upper
     return (d_up - d_star - rho_inf) + rho_inf
 
 
-def _check_initial(sp: _Spec, p0: np.ndarray, source: str) -> Finding:
+def _check_initial(sp: CheckSpec, p0: np.ndarray, source: str) -> Finding:
     e0 = edge_lengths(p0, sp.edges) - sp.d_star  # eq. 14 at t = 0
     lo = sp.d_star - sp.d_low  # rho_low(0), eq. 16
     up = rho_up0(sp.d_star, sp.d_low, sp.d_up, sp.rho_inf, sp.upper_bound)
@@ -275,7 +272,7 @@ def _check_initial(sp: _Spec, p0: np.ndarray, source: str) -> Finding:
                    values)
 
 
-def _check_eq16(sp: _Spec) -> Finding:
+def _check_eq16(sp: CheckSpec) -> Finding:
     slack = sp.d_star - sp.d_low - sp.rho_inf  # eq. 16 decreases iff > 0
     bad = np.flatnonzero(slack <= 0)
     values = {"rho_inf_m": sp.rho_inf, "d_low_m": sp.d_low, "min_slack_m": float(slack.min()),
@@ -291,7 +288,7 @@ def _check_eq16(sp: _Spec) -> Finding:
                    f"where d* - d_low <= rho_inf = {sp.rho_inf:g} m: {listed}", values)
 
 
-def _check_limits(sp: _Spec) -> Finding:
+def _check_limits(sp: CheckSpec) -> Finding:
     bad = np.flatnonzero((sp.d_star <= sp.d_low) | (sp.d_star >= sp.d_up))
     values = {"d_low_m": sp.d_low, "d_up_m": sp.d_up, "d_star_min_m": float(sp.d_star.min()),
               "d_star_max_m": float(sp.d_star.max())}
@@ -304,7 +301,7 @@ def _check_limits(sp: _Spec) -> Finding:
                    f"d* outside (d_low, d_up) = ({sp.d_low:g}, {sp.d_up:g}) m: {listed}", values)
 
 
-def _check_eq17(sp: _Spec) -> Finding:
+def _check_eq17(sp: CheckSpec) -> Finding:
     printed = rho_up0(sp.d_star, sp.d_low, sp.d_up, sp.rho_inf, "as_printed")
     corrected = rho_up0(sp.d_star, sp.d_low, sp.d_up, sp.rho_inf, "corrected")
     slack = sp.d_up - sp.d_star - sp.rho_inf  # corrected eq. 17 decreases iff > 0
@@ -331,7 +328,7 @@ def _check_eq17(sp: _Spec) -> Finding:
                    f"negative); decreases: d_up - d* - rho_inf >= {_m(float(slack.min()))}", values)
 
 
-def _check_enclosure(sp: _Spec, desired: np.ndarray, where: str) -> Finding:
+def _check_enclosure(sp: CheckSpec, desired: np.ndarray, where: str) -> Finding:
     dist = np.linalg.norm(desired - desired[0], axis=-1)
     centroid = float(np.linalg.norm(desired.mean(axis=0) - desired[0]))
     values: dict[str, Any] = {"enclosing_radius_m": sp.r_c, "max_leader_distance_m": float(dist.max()),
@@ -351,7 +348,7 @@ def _check_enclosure(sp: _Spec, desired: np.ndarray, where: str) -> Finding:
 # Workspace (section 2.4, eq. 7-9)
 
 
-def _check_eq7(sp: _Spec) -> Finding:
+def _check_eq7(sp: CheckSpec) -> Finding:
     m = len(sp.obs_radii)
     pairs = []
     for a in range(m):
@@ -375,7 +372,7 @@ def _check_eq7(sp: _Spec) -> Finding:
                    f"{d:.3f} > {r:.3f} m", values)
 
 
-def _check_obstacle_wall(sp: _Spec) -> Finding:
+def _check_obstacle_wall(sp: CheckSpec) -> Finding:
     reach = np.linalg.norm(sp.obs_centers - sp.wall_center, axis=-1) + sp.obs_radii + sp.r_c
     limit = sp.wall_radius - sp.r_c
     margin = limit - reach
@@ -397,7 +394,7 @@ def _check_obstacle_wall(sp: _Spec) -> Finding:
                    f"{_obs(k)} reaches {reach[k]:.3f} m (margin {_m(float(margin[k]))})", values)
 
 
-def _check_obstacle_floor(sp: _Spec) -> Finding:
+def _check_obstacle_floor(sp: CheckSpec) -> Finding:
     bottom = sp.obs_centers[:, 2] - (sp.obs_radii + sp.r_c)
     limit = sp.floor_z + sp.r_c
     margin = bottom - limit
@@ -418,7 +415,7 @@ def _check_obstacle_floor(sp: _Spec) -> Finding:
                    f"z = {bottom[k]:.3f} m (margin {_m(float(margin[k]))})", values)
 
 
-def _clearances(sp: _Spec, p: np.ndarray) -> dict[str, float]:
+def _clearances(sp: CheckSpec, p: np.ndarray) -> dict[str, float]:
     """Clearance of a leader position to each boundary of the inflated free space (m, > 0 inside)."""
     out = {"wall": float(sp.wall_radius - sp.r_c - np.linalg.norm(p - sp.wall_center)),
            "floor": float(p[2] - sp.floor_z - sp.r_c)}
@@ -427,7 +424,7 @@ def _clearances(sp: _Spec, p: np.ndarray) -> dict[str, float]:
     return out
 
 
-def _check_free_space(sp: _Spec) -> Finding:
+def _check_free_space(sp: CheckSpec) -> Finding:
     points = [("start", sp.start)] + [(f"waypoint {k + 1}", w) for k, w in enumerate(sp.waypoints)]
     rows = []
     for label, p in points:
@@ -449,10 +446,9 @@ def _check_free_space(sp: _Spec) -> Finding:
 # Navigation (eq. 8-10)
 
 
-def _gradient_fn(scenario: Scenario) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], str]:
+def _gradient_fn(sp: CheckSpec) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray], str]:
     """grad phi(p; goal) of eq. 8 from :mod:`control.navigation`: the function the leader flies."""
-    sp = _spec(scenario)
-    k = float(scenario.navigation.k)
+    k = float(sp.k)
     world = nav.SphereWorld.inflated(sp.wall_center, sp.wall_radius, sp.obs_centers, sp.obs_radii, sp.floor_z,
                                      sp.r_c)
 
@@ -462,29 +458,28 @@ def _gradient_fn(scenario: Scenario) -> tuple[Callable[[np.ndarray, np.ndarray],
     return grad, "control.navigation"
 
 
-def navigation_speed_at(scenario: Scenario, p: np.ndarray, goal: np.ndarray) -> tuple[float, str]:
+def navigation_speed_at(sp: CheckSpec, p: np.ndarray, goal: np.ndarray) -> tuple[float, str]:
     """Raw eq. 10 speed K_NF * |grad phi| at p towards goal, and which implementation computed it."""
-    grad, source = _gradient_fn(scenario)
+    grad, source = _gradient_fn(sp)
     g = grad(np.asarray(p, dtype=float), np.asarray(goal, dtype=float))
-    return float(scenario.navigation.k_nf) * float(np.linalg.norm(g)), source
+    return float(sp.k_nf) * float(np.linalg.norm(g)), source
 
 
-def raw_time_to_goal(scenario: Scenario, horizon_s: float, step_m: float = 0.1, max_steps: int = 5000
+def raw_time_to_goal(sp: CheckSpec, horizon_s: float, step_m: float = 0.1, max_steps: int = 5000
                      ) -> tuple[float | None, float]:
     """Fly the raw law v = -K_NF grad phi (eq. 10) from the start to waypoint 1 (leader alone, Euler).
 
     Returns (time to within the waypoint tolerance or None if not within horizon_s, distance to
     the waypoint at the end). Steps of about ``step_m`` metres, at most 1 s long.
     """
-    grad, _ = _gradient_fn(scenario)
-    nv = scenario.navigation
-    goal = np.asarray(nv.waypoints_m[0], dtype=float)
-    p = np.asarray(nv.start_m, dtype=float)
+    grad, _ = _gradient_fn(sp)
+    goal = np.asarray(sp.waypoints[0], dtype=float)
+    p = np.asarray(sp.start, dtype=float)
     t = 0.0
     for _ in range(max_steps):
-        if np.linalg.norm(p - goal) <= nv.waypoint_tolerance_m:
+        if np.linalg.norm(p - goal) <= sp.waypoint_tolerance:
             return t, float(np.linalg.norm(p - goal))
-        v = -nv.k_nf * grad(p, goal)
+        v = -sp.k_nf * grad(p, goal)
         speed = float(np.linalg.norm(v))
         if not np.isfinite(speed) or speed == 0.0 or t >= horizon_s:
             break
@@ -493,42 +488,41 @@ def raw_time_to_goal(scenario: Scenario, horizon_s: float, step_m: float = 0.1, 
     return None, float(np.linalg.norm(p - goal))
 
 
-def _check_navigation(s: Scenario, sp: _Spec) -> Finding:
-    nv = s.navigation
+def _check_navigation(sp: CheckSpec) -> Finding:
     clear = _clearances(sp, sp.start)
     if min(clear.values()) <= 0:
         return Finding("navigation_speed", "fail",
                        "start is outside the free space: the navigation function is not defined there",
-                       {"normalize": nv.normalize})
-    speed, source = navigation_speed_at(s, sp.start, sp.waypoints[0])
-    threshold = STALL_FRACTION * nv.max_speed_m_s
-    values: dict[str, Any] = {"normalize": nv.normalize, "raw_speed_m_s": speed, "threshold_m_s": threshold,
-                              "max_speed_m_s": nv.max_speed_m_s, "k": nv.k, "k_nf": nv.k_nf,
+                       {"normalize": sp.normalize})
+    speed, source = navigation_speed_at(sp, sp.start, sp.waypoints[0])
+    threshold = STALL_FRACTION * sp.max_speed
+    values: dict[str, Any] = {"normalize": sp.normalize, "raw_speed_m_s": speed, "threshold_m_s": threshold,
+                              "max_speed_m_s": sp.max_speed, "k": sp.k, "k_nf": sp.k_nf,
                               "implementation": source}
-    raw = f"raw eq. 10 speed K_NF |grad phi| = {speed:.3g} m/s at the start (k = {nv.k:g}, K_NF = {nv.k_nf:g})"
-    if nv.normalize:
+    raw = f"raw eq. 10 speed K_NF |grad phi| = {speed:.3g} m/s at the start (k = {sp.k:g}, K_NF = {sp.k_nf:g})"
+    if sp.normalize:
         return Finding("navigation_speed", "pass",
-                       f"speed normalized and saturated at {nv.max_speed_m_s:g} m/s; {raw}", values)
-    horizon = float(s.simulation.max_duration_s)
-    t_goal, left = raw_time_to_goal(s, horizon)
+                       f"speed normalized and saturated at {sp.max_speed:g} m/s; {raw}", values)
+    horizon = float(sp.horizon_s)
+    t_goal, left = raw_time_to_goal(sp, horizon)
     straight = float(np.linalg.norm(sp.waypoints[0] - sp.start))
     values.update(raw_time_to_waypoint1_s=t_goal, horizon_s=horizon, distance_left_m=left,
-                  time_at_max_speed_s=straight / nv.max_speed_m_s)
+                  time_at_max_speed_s=straight / sp.max_speed)
     leg = (f"raw law reaches waypoint 1 in {t_goal:.0f} s" if t_goal is not None else
            f"raw law has not reached waypoint 1 after simulation.max_duration_s = {horizon:g} s "
-           f"({left:.1f} m left of {straight:.1f} m; {straight / nv.max_speed_m_s:.0f} s at max speed)")
+           f"({left:.1f} m left of {straight:.1f} m; {straight / sp.max_speed:.0f} s at max speed)")
     problems = []
     if speed < threshold:
-        problems.append(f"{raw} < {STALL_FRACTION:.0%} of max_speed {nv.max_speed_m_s:g} m/s")
+        problems.append(f"{raw} < {STALL_FRACTION:.0%} of max_speed {sp.max_speed:g} m/s")
     if t_goal is None:
         problems.append(leg)
     if problems:
         return Finding("navigation_speed", "fail",
                        "the leader stalls (ERRATA): " + "; ".join(problems)
                        + "; set navigation.normalize: true", values)
-    if speed > nv.max_speed_m_s:
+    if speed > sp.max_speed:
         return Finding("navigation_speed", "warn",
-                       f"{raw} exceeds max_speed {nv.max_speed_m_s:g} m/s (the command will saturate); {leg}",
+                       f"{raw} exceeds max_speed {sp.max_speed:g} m/s (the command will saturate); {leg}",
                        values)
     return Finding("navigation_speed", "pass", f"{raw} >= {threshold:.3g} m/s; {leg}", values)
 
@@ -557,27 +551,25 @@ class _Phys:
     s_edge: int  # the edge that sets S
 
 
-def _phys(s: Scenario, sp: _Spec, setpoint_timeout_s: float | None) -> _Phys:
-    v, sf = s.vehicles, s.safety
-    d_c = 2.0 * float(v.radius_m)
-    u = distance_uncertainty(v.position_sigma_m)
+def _phys(sp: CheckSpec, setpoint_timeout_s: float | None) -> _Phys:
+    d_c = 2.0 * float(sp.radius)
+    u = distance_uncertainty(sp.sigma)
     clearance = sp.d_star - sp.rho_inf - d_c - u
     k = int(np.argmin(clearance))
-    return _Phys(radius=float(v.radius_m), d_c=d_c, sigma=float(v.position_sigma_m), u=u,
-                 m=float(sf.contact_margin_m),
-                 t_sp=float(sf.setpoint_timeout_s if setpoint_timeout_s is None else setpoint_timeout_s),
-                 t_det=float(sf.stale_telemetry_s), f=float(s.gcs.rate_hz),
-                 v_max=float(s.navigation.vehicle_max_speed_m_s), a_b=float(v.brake_accel_m_s2),
-                 v_rel=float(sf.max_relative_speed_m_s), clearance=clearance, s_min=float(clearance[k]), s_edge=k)
+    return _Phys(radius=float(sp.radius), d_c=d_c, sigma=float(sp.sigma), u=u, m=float(sp.contact_margin),
+                 t_sp=float(sp.setpoint_timeout_s if setpoint_timeout_s is None else setpoint_timeout_s),
+                 t_det=float(sp.stale_telemetry_s), f=float(sp.rate_hz), v_max=float(sp.vehicle_max_speed),
+                 a_b=float(sp.brake_accel), v_rel=float(sp.max_relative_speed), clearance=clearance,
+                 s_min=float(clearance[k]), s_edge=k)
 
 
-def _spacing(sp: _Spec, ph: _Phys) -> str:
+def _spacing(sp: CheckSpec, ph: _Phys) -> str:
     k = ph.s_edge
     return (f"S = {ph.s_min:.3f} m (min d* - rho_inf - d_c - u, on edge {_edge(*sp.edges[k])}: {sp.d_star[k]:.3f} - "
             f"{sp.rho_inf:g} - {ph.d_c:g} - {ph.u:.3f})")
 
 
-def _check_contact(sp: _Spec, ph: _Phys) -> Finding:
+def _check_contact(sp: CheckSpec, ph: _Phys) -> Finding:
     lhs, need = sp.d_low - ph.u, ph.d_c + ph.m
     ok = lhs >= need - PHYS_TOL
     values = {"d_low_m": sp.d_low, "contact_distance_m": ph.d_c, "radius_m": ph.radius,
@@ -594,7 +586,7 @@ def _check_contact(sp: _Spec, ph: _Phys) -> Finding:
                    values)
 
 
-def _check_uncertainty(sp: _Spec, ph: _Phys) -> Finding:
+def _check_uncertainty(sp: CheckSpec, ph: _Phys) -> Finding:
     # the controller flies the corrected eq. 17 whatever upper_bound says (that is eq17_upper_bound's finding)
     tight = replace(sp, d_low=sp.d_low + ph.u, d_up=sp.d_up - ph.u, rho_inf=sp.rho_inf - ph.u,
                     upper_bound="corrected")
@@ -638,7 +630,7 @@ def _check_detection(ph: _Phys) -> Finding:
                    f"raise setpoint_timeout_s", values)
 
 
-def _check_blind_gcs(sp: _Spec, ph: _Phys) -> Finding:
+def _check_blind_gcs(sp: CheckSpec, ph: _Phys) -> Finding:
     brake = ph.v_max / ph.a_b
     drift = ph.v_rel * (ph.t_sp + brake)
     ok = drift <= ph.s_min + PHYS_TOL
@@ -657,7 +649,7 @@ def _check_blind_gcs(sp: _Spec, ph: _Phys) -> Finding:
                    f"spacing", values)
 
 
-def _check_blind_vehicle(sp: _Spec, ph: _Phys) -> Finding:
+def _check_blind_vehicle(sp: CheckSpec, ph: _Phys) -> Finding:
     detect = ph.t_det + 1.0 / ph.f
     drift = ph.v_rel * detect + ph.v_max / (2.0 * ph.f)
     ok = drift <= ph.s_min + PHYS_TOL
@@ -676,7 +668,7 @@ def _check_blind_vehicle(sp: _Spec, ph: _Phys) -> Finding:
                    values)
 
 
-def physical_findings(scenario: Scenario, setpoint_timeout_s: float | None = None) -> list[Finding]:
+def physical_findings(sp: CheckSpec, setpoint_timeout_s: float | None = None) -> list[Finding]:
     """The five physical checks, in this order (None: the scenario's safety.setpoint_timeout_s).
 
     With d_c = 2 radius, u = 3 sqrt(2) sigma, S = min_ij d*_ij - rho_inf - d_c - u:
@@ -688,8 +680,7 @@ def physical_findings(scenario: Scenario, setpoint_timeout_s: float | None = Non
     - ``blind_flight_gcs_lost``: v_rel (T_sp + v_max / a_b) <= S;
     - ``blind_flight_vehicle_lost``: v_rel (T_det + 1/f) + v_max / (2 f) <= S.
     """
-    sp = _spec(scenario)
-    ph = _phys(scenario, sp, setpoint_timeout_s)
+    ph = _phys(sp, setpoint_timeout_s)
     return [_check_contact(sp, ph), _check_uncertainty(sp, ph), _check_detection(ph), _check_blind_gcs(sp, ph),
             _check_blind_vehicle(sp, ph)]
 
@@ -697,13 +688,12 @@ def physical_findings(scenario: Scenario, setpoint_timeout_s: float | None = Non
 # ---------------------------------------------------------------------------------------------
 
 
-def desired_realization(scenario: Scenario, seed: int = 0) -> tuple[np.ndarray, np.ndarray, str]:
+def desired_realization(sp: CheckSpec, seed: int = 0) -> tuple[np.ndarray, np.ndarray, str]:
     """(positions (n, 3) relative to the leader, residuals (l,), what they are).
 
     ``formation.offsets_m`` when it realizes the distances (it fixes which mirror image is meant),
     otherwise the best least-squares realization.
     """
-    sp = _spec(scenario)
     if sp.offsets is not None:
         res = edge_lengths(sp.offsets, sp.edges) - sp.d_star
         if np.max(np.abs(res)) <= REALIZABLE_TOL_M:
@@ -712,12 +702,11 @@ def desired_realization(scenario: Scenario, seed: int = 0) -> tuple[np.ndarray, 
     return p, res, "best realization"
 
 
-def check_scenario(scenario: Scenario) -> list[Finding]:
+def check_all(sp: CheckSpec) -> list[Finding]:
     """Every check of the module docstring, in a fixed order; numbers in each ``detail``."""
-    sp = _spec(scenario)
     best, res = best_realization(sp.n, sp.edges, sp.d_star, seed=0)
     realizable = float(np.max(np.abs(res))) <= REALIZABLE_TOL_M
-    desired, _, where = desired_realization(scenario)
+    desired, _, where = desired_realization(sp)
     if where == "best realization":
         desired = best
     flips = flip_ambiguities(desired, sp.edges)
@@ -737,6 +726,6 @@ def check_scenario(scenario: Scenario) -> list[Finding]:
         _check_obstacle_wall(sp),
         _check_obstacle_floor(sp),
         _check_free_space(sp),
-        _check_navigation(scenario, sp),
-        *physical_findings(scenario),
+        _check_navigation(sp),
+        *physical_findings(sp),
     ]

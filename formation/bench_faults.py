@@ -235,11 +235,12 @@ def _stall_figures(res: Result, g_dir: Path, traj: Any, events: list[dict], sc: 
     vehicles' own setpoint timeouts (truth), and the relative displacement of every pair over the gap.
     ``t_engage``: vehicle time of engagement; ``t_abort``: mission time of the abort (the watchdog's)."""
     from control.checks import physical_findings
+    from scenario import check_spec
 
     d = res.details
     d["setpoint_timeouts"] = [{"id": e["id"], "t_s": e["t_s"], **e.get("detail", {})}
                               for e in events if e["kind"] == "setpoint_timeout"]
-    bound = next(f for f in physical_findings(sc) if f.name == "blind_flight_gcs_lost").values
+    bound = next(f for f in physical_findings(check_spec(sc)) if f.name == "blind_flight_gcs_lost").values
     d["blind_flight_bound_m"] = bound.get("drift_m")
     d["blind_flight_spacing_m"] = bound.get("spacing_m")
     if "stall_wall_s" not in d or t_engage is None or not (g_dir / "telemetry.tlog").exists():
@@ -272,8 +273,8 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
     A ``stall_gcs_extra_s`` case always flies WITHOUT lockstep, whatever ``lockstep`` says: in lockstep the
     simulator's clock waits for a silent ground station, so a stopped one would stop the vehicles' time
     too and the vehicles would never fly blind. Free-running, its vehicle-time stall is wall x speed-up."""
-    from formation.config import load_scenario
     from formation.metrics import load_trajectory, summarize
+    from scenario import load_scenario
 
     if case.stall_gcs_extra_s is not None:
         lockstep = False
@@ -448,7 +449,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from concurrent.futures import ThreadPoolExecutor
 
-    from formation.config import load_scenario
+    from scenario import load_scenario
 
     names = [n.strip() for n in args.cases.split(",") if n.strip()]
     bad = [n for n in names if n not in CASES]

@@ -1,4 +1,4 @@
-"""``formation check CONFIG [--json]``: can this scenario be flown? (see :mod:`control.checks`).
+"""``formation check CONFIG [--json]``: can this scenario be flown? (:func:`scenario.check_scenario`).
 
 One line per finding, ``PASS|WARN|FAIL name: detail``, then a summary line. Exit status: 0 when
 nothing fails (warnings allowed), 1 when a check fails, 2 when the file cannot be read or does
@@ -16,11 +16,11 @@ import json
 import sys
 from typing import TYPE_CHECKING
 
-from formation.config import ConfigError
+from scenario import ConfigError
 
 if TYPE_CHECKING:
     from control.checks import Finding
-    from formation.config import Scenario
+    from scenario import Scenario
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_FILE = 0, 1, 2
 
@@ -37,7 +37,7 @@ class ScenarioRefused(ConfigError):
 
 def require_flyable(scenario: Scenario) -> None:
     """Raise :class:`ScenarioRefused` (a ConfigError) when any check of ``formation check`` fails."""
-    from control.checks import check_scenario
+    from scenario import check_scenario
 
     failed = [f for f in check_scenario(scenario) if not f.ok]
     if failed:
@@ -50,8 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from control.checks import check_scenario
-    from formation.config import load_scenario
+    from scenario import check_scenario, load_scenario
 
     try:
         scenario = load_scenario(args.config)

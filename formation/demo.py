@@ -76,7 +76,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
              base_port: int = 14540, joystick_port: int = 14600, timeout_s: float | None = None,
              progress: bool = True, lockstep: bool = True) -> DemoResult:
     from formation.check_cmd import require_flyable
-    from formation.config import load_scenario
+    from scenario import load_scenario
 
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts
@@ -194,7 +194,7 @@ def _contacts(truth: Path) -> list[dict]:
 
 def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -> None:
     """trajectory.csv and edges.csv of the engaged window in mission time (t = 0 at engagement)."""
-    from formation.build import edge_arrays
+    from scenario.adapt import edge_arrays
 
     sel = (traj.t_s >= t_engage) & (traj.t_s <= t_end)
     t = traj.t_s[sel] - t_engage
@@ -217,7 +217,7 @@ def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -
 
 
 def run(args: argparse.Namespace) -> int:
-    from formation.config import ConfigError
+    from scenario import ConfigError
 
     config = Path(args.config) if args.config else ROOT / "configs" / SCENARIOS[args.scenario]
     out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")

@@ -217,7 +217,7 @@ def _make_source(args: argparse.Namespace, device_opener: DeviceOpener, err: Tex
     if args.mapping is not None and (args.script is not None or args.keyboard):
         err.write("formation joystick: note: --mapping is for a gamepad; ignored\n")
     if args.script is not None:
-        from formation.config import load_scenario
+        from scenario import load_scenario
 
         scenario = load_scenario(args.script)
         human = scenario.human
@@ -259,7 +259,7 @@ def _validate(args: argparse.Namespace) -> str | None:
 
 
 def run(args: argparse.Namespace, device_opener: DeviceOpener | None = None, err: TextIO | None = None) -> int:
-    from formation.config import ConfigError
+    from scenario import ConfigError
 
     err = sys.stderr if err is None else err
     opener: DeviceOpener = device_opener or PygameGamepad

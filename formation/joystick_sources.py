@@ -15,9 +15,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from formation.config import HumanSegment
 from formation.joystick_link import mission_t_of
 from formation.joystick_mapping import NEUTRAL, Mapping, Stick, clamp, stick_from_unit
+from scenario.model import HumanSegment
 
 
 @dataclass(frozen=True)

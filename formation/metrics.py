@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from formation.build import edge_arrays
-from formation.config import Scenario
+from scenario import Scenario
+from scenario.adapt import edge_arrays
 
 FINAL_WINDOW_S = 10.0
 

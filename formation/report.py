@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from formation.config import ConfigError, Scenario, load_scenario
+from scenario import ConfigError, Scenario, load_scenario
 
 TRAJECTORY_COLUMNS = ("t_s", "id", "x_m", "y_m", "z_m")
 EDGE_COLUMNS = ("t_s", "i", "j", "distance_m", "error_m", "rho_low_m", "rho_up_m")

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from formation.build import controller_from_scenario, edge_arrays, human_velocity_at
-from formation.config import ConfigError, Scenario, load_scenario
 from formation.metrics import Trajectory, summarize, write_summary
+from scenario import ConfigError, Scenario, load_scenario
+from scenario.adapt import controller_from_scenario, edge_arrays, human_velocity_at
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

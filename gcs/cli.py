@@ -71,9 +71,9 @@ def is_loopback_url(url: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from formation.config import ConfigError, load_scenario
     from gcs.links import LinkError, load_signing_key, parse_url
     from gcs.mission import ExitCode
+    from scenario import ConfigError, load_scenario
 
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -135,13 +135,13 @@ async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str 
               status: bool = True, key: bytes | None = None, joystick_expose: bool = False,
               lockstep: bool = False, keep_setpoint_timeout: bool = False) -> int:
     """Open everything, fly the mission, close everything; returns the exit code."""
-    from formation.build import controller_from_scenario
     from gcs.commands import Commander
     from gcs.human import HumanInput
     from gcs.mission import Mission, MissionOptions
     from gcs.rundir import RunDir, StatusLine
     from gcs.station import GroundStation
     from gcs.vehicle import TangentPlane
+    from scenario.adapt import controller_from_scenario
 
     o = scenario.origin
     h = scenario.human

@@ -9,7 +9,7 @@ PX4 (both REAL32 seconds; :attr:`gcs.adapters.Autopilot.setpoint_timeout_param`)
   If any vehicle's value cannot be set or confirmed (refused, out of range, no answer, reads back
   another value) the ground station refuses to fly: nothing is armed (exit code 3).
 - ``--keep-setpoint-timeout``: nothing is set; each vehicle's own value is read and judged by
-  ``control.checks.physical_findings(scenario, setpoint_timeout_s=value)``; a failed finding (or a value
+  ``control.checks.physical_findings(check_spec(scenario), setpoint_timeout_s=value)``; a failed finding (or a value
   that cannot be read) refuses the flight, naming the value and the check.
 - After landing and disarm (a completed mission or an abort that landed them), every vehicle whose
   value was touched gets its remembered value back, confirmed the same way. A vehicle still armed keeps
@@ -97,13 +97,10 @@ class SetpointTimeouts:
         if value in self._judged:
             return self._judged[value]
         from control import checks
+        from scenario import check_spec
 
-        fn = getattr(checks, "physical_findings", None)
-        if fn is None:
-            raise SetpointTimeoutError("cannot judge a kept setpoint timeout: control.checks.physical_findings "
-                                       "is not available")
         try:
-            failed = [f for f in fn(scenario, setpoint_timeout_s=value) if not f.ok]
+            failed = [f for f in checks.physical_findings(check_spec(scenario), setpoint_timeout_s=value) if not f.ok]
         except Exception as exc:  # noqa: BLE001 - a check that cannot run cannot pass
             raise SetpointTimeoutError(f"cannot judge a setpoint timeout of {value:g} s: "
                                        f"control.checks.physical_findings failed: {type(exc).__name__}: {exc}") from exc

@@ -1,6 +1,16 @@
 """The scenario model: YAML -> typed frozen dataclasses -> the control spec and the vehicle world.
 
-The only Scenario-to-arrays adapter in the tree. Below ``sim`` and ``gcs``.
-May import: ``control`` (for the control spec it builds), the standard library, numpy, yaml.
-Never imports ``sim``, ``gcs``, ``mavio``, ``rundir`` or ``formation``.
+- ``model``  the frozen dataclasses (one per section of a scenario file), ``ConfigError``
+- ``load``   YAML -> model, every problem naming the file, the key and what is wrong
+- ``adapt``  the only Scenario-to-arrays adapter: control spec, check spec, scripted human input
+
+Below ``sim`` and ``gcs``. May import: ``control`` (whose specs it builds), the standard library,
+numpy, yaml. Never imports ``sim``, ``gcs``, ``rundir`` or ``formation``.
 """
+
+from scenario.adapt import check_scenario, check_spec, control_spec, controller_from_scenario
+from scenario.load import load_scenario, parse_scenario
+from scenario.model import ConfigError, Scenario
+
+__all__ = ["ConfigError", "Scenario", "check_scenario", "check_spec", "control_spec", "controller_from_scenario",
+           "load_scenario", "parse_scenario"]

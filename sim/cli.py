@@ -1,7 +1,7 @@
 """``formation sim``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM.
 
 The only place in ``sim/`` that reads a scenario config (``--world``): it is loaded with
-:func:`formation.config.load_scenario` and turned into a :class:`sim.world.World` here, with its
+:func:`scenario.load_scenario` and turned into a :class:`sim.world.World` here, with its
 ``faults:`` timeline (applied at their simulated times, see :mod:`sim.faults`).
 
 Link impairments (``--loss``, ``--burst-loss``, ``--burst-every``, ``--delay-ms``, ``--jitter-ms``,
@@ -105,7 +105,7 @@ def build_server(args: argparse.Namespace) -> Any:
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise ValueError(f"--speedup must be > 0, got {args.speedup}")
     if args.world is not None:
-        from formation.config import load_scenario
+        from scenario import load_scenario
 
         world = world_from_scenario(load_scenario(args.world))
         if getattr(args, "no_faults", False):

@@ -1,6 +1,6 @@
 """Scripted faults applied by the simulator at their simulated time (``faults:`` in a scenario).
 
-Each fault is read by duck typing from :class:`formation.config.Fault` (``t_s``, ``kind``,
+Each fault is read by duck typing from :class:`scenario.model.Fault` (``t_s``, ``kind``,
 ``vehicle``, ``duration_s``, ``motor``, ``thrust_factor``, ``mode``, ``velocity_m_s``); ``t_s`` is
 simulated seconds since the simulator started. Kinds:
 

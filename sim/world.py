@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from formation.config import Scenario
+    from scenario import Scenario
 
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563
@@ -109,7 +109,7 @@ class World:
     obstacles_enu_m: np.ndarray  # (M, 3) true obstacle centres
     obstacle_radii_m: np.ndarray  # (M,)
     floor_z_m: float  # ground height in the mission frame
-    faults: tuple = ()  # scripted faults (duck-typed formation.config.Fault), applied by sim.server
+    faults: tuple = ()  # scripted faults (scenario.model.Fault), applied by sim.server
 
     def __post_init__(self) -> None:
         g = np.asarray(self.ground_enu_m, dtype=float)
@@ -168,7 +168,7 @@ def default_world(count: int) -> World:
 
 
 def world_from_scenario(scenario: Scenario) -> World:
-    """The world of a scenario config (duck-typed on :class:`formation.config.Scenario`), with its
+    """The world of a scenario config (:class:`scenario.Scenario`), with its
     scripted fault timeline (``scenario.faults``) for :class:`sim.server.SimServer` to apply."""
     o = scenario.origin
     ws = scenario.workspace

@@ -12,7 +12,7 @@ CONFIGS = ROOT / "configs"
 
 @pytest.fixture(scope="session")
 def scenario1():
-    from formation.config import load_scenario
+    from scenario import load_scenario
 
     return load_scenario(CONFIGS / "scenario1.yaml")
 

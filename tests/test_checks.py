@@ -10,14 +10,18 @@ from typing import Any
 import numpy as np
 import pytest
 
-from control.checks import (
-    Finding,
-    check_scenario,
-    physical_findings,
-    raw_time_to_goal,
-    rho_up0,
-)
-from formation.config import parse_scenario
+from control.checks import Finding, rho_up0
+from control.checks import physical_findings as _physical_findings
+from control.checks import raw_time_to_goal as _raw_time_to_goal
+from scenario import check_scenario, check_spec, parse_scenario
+
+
+def physical_findings(sc, **kw):
+    return _physical_findings(check_spec(sc), **kw)
+
+
+def raw_time_to_goal(sc, *args):
+    return _raw_time_to_goal(check_spec(sc), *args)
 
 D0 = 3 * math.sqrt(6) / 4  # leader (centroid) to follower of the regular tetrahedron of edge 3
 C = 3 / math.sqrt(8)  # tetrahedron on alternate cube corners of half-side C

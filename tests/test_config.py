@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from formation.config import ConfigError, load_scenario, parse_scenario
+from scenario import ConfigError, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -139,7 +139,7 @@ def test_forward_relays_vehicles_and_routes_replies_by_target(tmp_path):
 def test_local_position_source_flies_with_offsets(tmp_path, source):
     import yaml
 
-    from formation.config import parse_scenario
+    from scenario import parse_scenario
 
     sc0 = short_scenario(tmp_path)
     raw = yaml.safe_load(Path(sc0.path).read_text())

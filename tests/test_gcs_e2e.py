@@ -20,8 +20,8 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 from side_by_side import Runs, wanted
 
 from control.ppc import distance_uncertainty
-from formation.config import load_scenario
 from formation.metrics import load_trajectory, summarize
+from scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -378,7 +378,7 @@ def fleet_for(scenario, base_port: int, autopilot: str = "ardupilot", yaws: list
 
 
 def test_fake_vehicle_streams_only_when_asked_and_rotates_heading_frame():
-    from formation.config import load_scenario
+    from scenario import load_scenario
 
     sc = load_scenario("configs/scenario1.yaml")
     fv = fleet_for(sc, 26990, yaws=[math.pi / 2] * 5)[:1]

@@ -16,7 +16,7 @@ import pytest
 from side_by_side import Runs, wanted
 
 from formation.bench_faults import CASES, FAULT_T_S, GUID_TIMEOUT_S, run_case
-from formation.config import load_scenario
+from scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

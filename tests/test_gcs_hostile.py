@@ -231,8 +231,8 @@ def test_exposed_joystick_port_needs_the_flag(tmp_path, capsys):
 def test_supervisor_calls_silent_spinning_tilted_and_badly_linked_vehicles_lost():
     from types import SimpleNamespace
 
-    from formation.config import Safety
     from gcs.supervisor import Level, Supervisor, VehicleHealth
+    from scenario.model import Safety
 
     safety = Safety(warn_bound_ratio=0.8, hold_bound_ratio=0.9, land_bound_ratio=0.97, min_pair_distance_m=0.5,
                     stale_telemetry_s=1.0, geofence_margin_m=1.0, max_tilt_deg=45.0, tracking_error_xy_m_s=2.0,
@@ -312,8 +312,8 @@ def test_supervisor_thresholds_come_from_the_scenario():
     from pathlib import Path
     from types import SimpleNamespace
 
-    from formation.config import load_scenario
     from gcs.supervisor import Level, Supervisor, VehicleHealth
+    from scenario import load_scenario
 
     base = load_scenario(Path(__file__).resolve().parents[1] / "configs" / "scenario1.yaml").safety
     ws = SimpleNamespace(center_m=(0.0, 0.0, 10.0), radius_m=20.0, floor_z_m=0.0)

@@ -19,9 +19,9 @@ from pymavlink import mavutil
 from side_by_side import Runs, wanted
 from test_gcs_fakevehicle import FakeFleet, fleet_for
 
-from formation.config import parse_scenario
 from gcs.cli import fly
 from gcs.mission import ExitCode
+from scenario import parse_scenario
 
 
 def short_scenario(tmp_path: Path, **gcs_overrides) -> object:

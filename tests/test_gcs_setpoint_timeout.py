@@ -17,9 +17,9 @@ import pytest
 import yaml
 from test_gcs_fakevehicle import FakeFleet, fleet_for
 
-from formation.config import parse_scenario
 from gcs.cli import fly
 from gcs.mission import ExitCode
+from scenario import parse_scenario
 
 FORMATION = str(Path(sys.executable).with_name("formation"))
 

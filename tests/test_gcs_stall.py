@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 
 from formation.bench_faults import CASES, Result, run_case
-from formation.config import load_scenario
+from scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -413,7 +413,7 @@ def test_human_input_deadband_frames_and_speed_limit():
 # -- supervisor ---------------------------------------------------------------------------------
 
 def make_supervisor():
-    from formation.config import Safety
+    from scenario.model import Safety
 
     safety = Safety(warn_bound_ratio=0.8, hold_bound_ratio=0.9, land_bound_ratio=0.97, min_pair_distance_m=0.5,
                     stale_telemetry_s=1.0, geofence_margin_m=1.0, max_tilt_deg=45.0, tracking_error_xy_m_s=2.0,

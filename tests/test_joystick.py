@@ -479,7 +479,7 @@ def test_velocity_to_stick_world_mapping_and_clamp():
 
 
 def test_profile_velocity_segment_bounds(scenario1):
-    from formation.config import HumanSegment
+    from scenario.model import HumanSegment
 
     prof = (HumanSegment(1.0, 9.0, (0.0, -1.5, 0.0)), HumanSegment(28.0, 10.0, (-1.5, 0.0, 0.0)))
     assert profile_velocity(prof, 0.999) == (0.0, 0.0, 0.0)

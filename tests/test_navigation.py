@@ -19,7 +19,7 @@ from control.navigation import (
     navigation_gradient,
     raw_leader_velocity,
 )
-from formation.build import sphere_world
+from scenario.adapt import sphere_world
 
 WORLD = SphereWorld.inflated(center=[15, 10, 12], wall_radius=40, obstacle_centers=[[10, 0, 10], [20, 20, 12]],
                              obstacle_radii=[2, 2], floor_z=0.0, r_c=3.5)

@@ -13,7 +13,7 @@ import pytest
 
 from formation import report
 from formation.cli import main
-from formation.config import load_scenario
+from scenario import load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "configs" / "scenario1.yaml"
 ALL_PLOTS = ["paths_3d.png", "snapshots.png", "leader_vs_centroid.png", "edge_errors.png",

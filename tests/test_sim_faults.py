@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from formation.config import Fault
+from scenario.model import Fault
 from sim.fuzzing import OfflineGCS, take_off_for_fuzz
 from sim.server import SimError, SimServer
 from sim.world import default_world, world_from_scenario

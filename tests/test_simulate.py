@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from formation.cli import main
-from formation.config import load_scenario
 from formation.metrics import load_trajectory
 from formation.simulate import run_simulation
+from scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,7 +84,7 @@ def test_leader_only_feedforward_flies_but_slowly(tmp_path: Path) -> None:
     """Eq. 18 as printed: the centroid moves at ~1/(N+1) of the command (ERRATA); bounds still hold."""
     import yaml
 
-    from formation.config import parse_scenario
+    from scenario import parse_scenario
 
     raw = yaml.safe_load((ROOT / "configs" / "scenario1.yaml").read_text())
     raw["formation"]["feedforward"] = "leader"
@@ -122,9 +122,9 @@ def test_relative_speed_limit_holds_from_a_large_initial_error() -> None:
     at every step of a kinematic run that starts with follower 1 0.75 m out of place."""
     import yaml
 
-    from formation.build import controller_from_scenario
-    from formation.config import parse_scenario
     from formation.simulate import KinematicFleet
+    from scenario import parse_scenario
+    from scenario.adapt import controller_from_scenario
 
     raw = yaml.safe_load((ROOT / "configs" / "scenario1.yaml").read_text())
     # e10(0) = +0.75 m, e1j(0) = +0.63 m: inside the flown rho_up(0) = d_up - u - d* = 0.821 m of the 5 m edges
@@ -155,8 +155,8 @@ def test_relative_speed_limit_holds_from_a_large_initial_error() -> None:
 def test_controller_flies_the_bounds_tightened_by_the_position_uncertainty() -> None:
     import yaml
 
-    from formation.build import controller_from_scenario
-    from formation.config import parse_scenario
+    from scenario import parse_scenario
+    from scenario.adapt import controller_from_scenario
 
     raw = yaml.safe_load((ROOT / "configs" / "scenario1.yaml").read_text())
     assert raw["vehicles"]["position_sigma_m"] == 0.16  # the default GPS-grade estimate, stated

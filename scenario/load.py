@@ -1,224 +1,38 @@
-"""Scenario configuration: YAML read once at the edge into frozen, typed dataclasses.
+"""YAML read once at the edge into the frozen dataclasses of :mod:`scenario.model`.
 
-Units are in the key names (``radius_m``, ``rate_hz``). Every problem names the file, the key
-and what is wrong; unknown keys are errors. The mission frame is ENU metres (x east, y north,
-z up) around ``origin``.
-
-Only shape and type are checked here. Whether the scenario can be flown (rigidity,
-realizability, performance bounds, free space) is the job of :mod:`control.checks`.
+Every problem names the file, the key and what is wrong; unknown keys are errors. Only shape and
+type are checked here. Whether the scenario can be flown (rigidity, realizability, performance
+bounds, free space, physical consistency) is the job of :mod:`control.checks`, on the arrays
+:func:`scenario.adapt.check_spec` builds.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-
-class ConfigError(ValueError):
-    """A scenario file that cannot be read or does not match the schema."""
-
-    def __init__(self, path: str | Path, key: str, problem: str) -> None:
-        self.path = str(path)
-        self.key = key
-        self.problem = problem
-        where = f"{self.path}: {key}: " if key else f"{self.path}: "
-        super().__init__(where + problem)
-
-
-@dataclass(frozen=True)
-class Origin:
-    """Geodetic origin of the mission ENU frame (WGS-84)."""
-
-    latitude_deg: float
-    longitude_deg: float
-    altitude_m: float  # AMSL of mission z = 0
-
-
-@dataclass(frozen=True)
-class Obstacle:
-    center_m: tuple[float, float, float]
-    radius_m: float
-
-
-@dataclass(frozen=True)
-class Workspace:
-    center_m: tuple[float, float, float]
-    radius_m: float
-    floor_z_m: float  # no vehicle may go below this height (mission frame z)
-    obstacles: tuple[Obstacle, ...]
-
-
-@dataclass(frozen=True)
-class Edge:
-    i: int
-    j: int
-    distance_m: float  # desired distance d*_ij
-
-
-@dataclass(frozen=True)
-class FormationSpec:
-    edges: tuple[Edge, ...]
-    enclosing_radius_m: float  # r_c: sphere around the centroid that holds every vehicle
-    d_low_m: float  # collision distance, eq. 15-16
-    d_up_m: float  # connectivity distance, eq. 15-17
-    rho_inf_m: float  # steady-state bound, eq. 16-17
-    lambda_per_s: float  # decay rate, eq. 16-17
-    k_e: float  # gain of eq. 18
-    feedforward: str  # "leader" (eq. 18 as printed) or "all"
-    upper_bound: str  # "corrected" eq. 17 (ERRATA) or "as_printed" (negative at t = 0; refused by check)
-    # initial positions relative to the leader's start; None means "best realization"
-    offsets_m: tuple[tuple[float, float, float], ...] | None
-
-
-@dataclass(frozen=True)
-class Navigation:
-    k: float  # navigation-function exponent, eq. 8
-    k_nf: float  # gain of eq. 10 (used only by the raw, un-normalized law)
-    normalize: bool  # normalize and saturate the speed (ERRATA) instead of raw K_NF * grad
-    max_speed_m_s: float  # limit of the leader's mixed-initiative command
-    vehicle_max_speed_m_s: float  # limit of any vehicle's command (feed-forward + formation feedback)
-    slow_radius_m: float  # speed ramps down linearly inside this distance of the goal
-    max_accel_m_s2: float  # rate limit of the leader command (smooths waypoint switches)
-    waypoint_tolerance_m: float  # ||p_c - w|| <= tolerance
-    waypoints_m: tuple[tuple[float, float, float], ...]
-    start_m: tuple[float, float, float]  # leader's initial hover position
-    hold_after_last_s: float  # hover at the last waypoint before landing / ending
-
-
-@dataclass(frozen=True)
-class HumanSegment:
-    """Constant human velocity from t_s for duration_s (mission time after engagement)."""
-
-    t_s: float
-    duration_s: float
-    velocity_m_s: tuple[float, float, float]
-
-
-@dataclass(frozen=True)
-class Human:
-    max_speed_m_s: float
-    frame: str  # "world" (ENU) or "heading" (leader's heading frame)
-    timeout_s: float  # stale input counts as zero after this
-    deadband: float  # fraction of full stick
-    clearance_band_m: tuple[float, float]  # r(p) = 0 at the first clearance, 1 at the second
-    profile: tuple[HumanSegment, ...]  # scripted input (scenario 2); empty when none
-
-
-@dataclass(frozen=True)
-class Simulation:
-    rate_hz: float  # control/integration rate of the in-process loop
-    max_duration_s: float
-    log_rate_hz: float
-
-
-@dataclass(frozen=True)
-class Vehicles:
-    count: int
-    system_ids: tuple[int, ...]
-    links: tuple[str, ...]  # pymavlink URLs; empty: the simulator's default ports
-    position_source: str  # "global" (project GLOBAL_POSITION_INT) or "local"
-    local_offsets_m: tuple[tuple[float, float, float], ...] | None  # ENU offset of each local origin
-    radius_m: float = 0.4  # collision sphere of one vehicle: two touch at 2 * radius_m (the contact distance)
-    position_sigma_m: float = 0.0  # 1-sigma error of a reported position, per axis (estimator + GPS)
-    brake_accel_m_s2: float = 2.5  # deceleration of a vehicle stopping on its own (setpoint timeout)
-
-
-@dataclass(frozen=True)
-class Safety:
-    warn_bound_ratio: float
-    hold_bound_ratio: float
-    land_bound_ratio: float
-    min_pair_distance_m: float
-    stale_telemetry_s: float
-    geofence_margin_m: float
-    max_tilt_deg: float  # a vehicle tilted beyond this has lost control (motor failure?)
-    tracking_error_xy_m_s: float  # horizontal velocity error that counts as "not following its command"
-    tracking_error_z_m_s: float  # vertical velocity error that counts as "not following its command"
-    max_yaw_rate_rad_s: float  # turning faster while commanded yaw rate 0 counts as "not following"
-    tracking_time_s: float  # how long a vehicle may be off its command before it counts as lost
-    max_link_loss: float  # fraction of a vehicle's recent packets missing before its link counts as degraded
-    setpoint_timeout_s: float = 1.1  # GUID_TIMEOUT / COM_OF_LOSS_T the ground station sets on every vehicle
-    contact_margin_m: float = 0.1  # kept on top of the contact distance and the position uncertainty
-    max_relative_speed_m_s: float = 0.2  # any two vehicles' commanded velocities differ by at most this
-    max_late_ticks: int = 3  # this many control ticks in a row that each skipped one: hold
-    max_tick_late_s: float = 0.25  # a control tick later than this (vehicle seconds) means hold
-
-
-@dataclass(frozen=True)
-class GroundControl:
-    rate_hz: float
-    takeoff_altitude_m: float
-    ready_timeout_s: float
-    command_timeout_s: float
-    command_retries: int
-    hover_tolerance_m: float
-
-
-FAULT_KINDS = ("silent", "motor", "mode", "gust")
-
-
-@dataclass(frozen=True)
-class Fault:
-    """A scripted fault for the simulator, at simulated time ``t_s`` since the simulator started.
-
-    kinds: ``silent`` (vehicle stops sending and receiving MAVLink for ``duration_s``, or for good when
-    None), ``motor`` (rotor ``motor`` drops to ``thrust_factor``), ``mode`` (switched to ``mode``, a mode
-    name of the simulated autopilot, as a pilot taking over would), ``gust`` (wind ``velocity_m_s`` NED... no:
-    mission ENU, for ``duration_s``, on ``vehicle`` or on every vehicle when None).
-    """
-
-    t_s: float
-    kind: str
-    vehicle: int | None
-    duration_s: float | None = None
-    motor: int | None = None
-    thrust_factor: float | None = None
-    mode: str | None = None
-    velocity_m_s: tuple[float, float, float] | None = None
-
-
-@dataclass(frozen=True)
-class Scenario:
-    name: str
-    path: str
-    origin: Origin
-    workspace: Workspace
-    formation: FormationSpec
-    navigation: Navigation
-    human: Human
-    simulation: Simulation
-    vehicles: Vehicles
-    safety: Safety
-    gcs: GroundControl
-    description: str = ""
-    faults: tuple[Fault, ...] = ()
-    extra: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
-
-    @property
-    def n_vehicles(self) -> int:
-        return self.vehicles.count
-
-    def start_positions(self) -> np.ndarray:
-        """(n, 3) initial hover positions in the mission frame (leader first).
-
-        Uses ``formation.offsets_m`` when given; otherwise the caller should place the best
-        realization (see ``control.rigidity.best_realization``) and this raises.
-        """
-        if self.formation.offsets_m is None:
-            raise ValueError(f"{self.path}: formation.offsets_m is not set")
-        return np.asarray(self.navigation.start_m) + np.asarray(self.formation.offsets_m)
-
-    def ground_positions(self) -> np.ndarray:
-        """(n, 3) where each vehicle stands before take-off: under its hover position, on the floor."""
-        p = self.start_positions().copy()
-        p[:, 2] = self.workspace.floor_z_m
-        return p
-
+from scenario.model import (
+    FAULT_KINDS,
+    ConfigError,
+    Edge,
+    Fault,
+    FormationSpec,
+    GroundControl,
+    Human,
+    HumanSegment,
+    Navigation,
+    Obstacle,
+    Origin,
+    Safety,
+    Scenario,
+    Simulation,
+    Vehicles,
+    Workspace,
+)
 
 # ---------------------------------------------------------------------------------------------
 # Parsing helpers: each one names the key it reads.

@@ -1,0 +1,104 @@
+"""The only Scenario-to-arrays adapter: the pure-math objects of ``control`` from a validated scenario.
+
+- :func:`control_spec` / :func:`controller_from_scenario`: what the ground station and the in-process
+  loop fly (:class:`control.law.ControlSpec`, bounds tightened by the position uncertainty);
+- :func:`check_spec` / :func:`check_scenario`: what ``formation check`` judges
+  (:class:`control.checks.CheckSpec`, the scenario's own bounds);
+- :func:`human_velocity_at`: the scripted human input u(t).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from control.checks import CheckSpec, Finding, check_all
+from control.law import ControlSpec, FormationController
+from control.navigation import SphereWorld
+from control.ppc import Bounds, distance_uncertainty
+from scenario.model import Scenario
+
+
+def sphere_world(scenario: Scenario) -> SphereWorld:
+    """The leader's free space: the workspace inflated by the enclosing radius r_c (eq. 8 domain)."""
+    w = scenario.workspace
+    centers, radii = obstacle_arrays(scenario)
+    return SphereWorld.inflated(center=w.center_m, wall_radius=w.radius_m, obstacle_centers=centers,
+                                obstacle_radii=radii, floor_z=w.floor_z_m, r_c=scenario.formation.enclosing_radius_m)
+
+
+def edge_arrays(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(edge_i, edge_j, d*) as arrays, in the order of ``formation.edges``."""
+    edges = scenario.formation.edges
+    return (np.array([e.i for e in edges], dtype=np.intp), np.array([e.j for e in edges], dtype=np.intp),
+            np.array([e.distance_m for e in edges], dtype=float))
+
+
+def flown_bounds(scenario: Scenario) -> Bounds:
+    """The PPC bounds the controller flies: the scenario's, tightened by the pair-distance uncertainty
+    u = 3 sqrt(2) vehicles.position_sigma_m (d_low + u, d_up - u, rho_inf - u; identical when sigma = 0),
+    so that true edge errors stay inside the scenario's bounds while estimates are off by up to u
+    (``position_uncertainty`` in :mod:`control.checks`)."""
+    f = scenario.formation
+    _, _, d = edge_arrays(scenario)
+    return Bounds(d_star=d, d_low=f.d_low_m, d_up=f.d_up_m, rho_inf=f.rho_inf_m, lam=f.lambda_per_s).tightened(
+        distance_uncertainty(scenario.vehicles.position_sigma_m))
+
+
+def obstacle_arrays(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(centres (M, 3), radii (M,)) of the true obstacles, mission ENU metres."""
+    obs = scenario.workspace.obstacles
+    return (np.array([o.center_m for o in obs], dtype=float).reshape(-1, 3),
+            np.array([o.radius_m for o in obs], dtype=float))
+
+
+def control_spec(scenario: Scenario) -> ControlSpec:
+    """What the formation controller flies (eq. 8-21) for this scenario."""
+    f, nav = scenario.formation, scenario.navigation
+    i, j, _ = edge_arrays(scenario)
+    return ControlSpec(
+        n=scenario.n_vehicles, edge_i=i, edge_j=j, bounds=flown_bounds(scenario),
+        k_e=f.k_e, feedforward=f.feedforward, world=sphere_world(scenario), k=nav.k, k_nf=nav.k_nf,
+        normalize=nav.normalize, max_speed=nav.max_speed_m_s, vehicle_max_speed=nav.vehicle_max_speed_m_s,
+        slow_radius=nav.slow_radius_m, max_accel=nav.max_accel_m_s2,
+        waypoints=np.array(nav.waypoints_m, dtype=float), waypoint_tolerance=nav.waypoint_tolerance_m,
+        human_band=scenario.human.clearance_band_m,
+        max_relative_speed=scenario.safety.max_relative_speed_m_s)
+
+
+def controller_from_scenario(scenario: Scenario) -> FormationController:
+    """A fresh :class:`control.law.FormationController` on :func:`control_spec`."""
+    return FormationController(control_spec(scenario))
+
+
+def human_velocity_at(scenario: Scenario, t_s: float) -> np.ndarray:
+    """The scripted human velocity u(t) (mission ENU) at mission time t_s; zero outside every segment."""
+    for seg in scenario.human.profile:
+        if seg.t_s <= t_s < seg.t_s + seg.duration_s:
+            return np.array(seg.velocity_m_s, dtype=float)
+    return np.zeros(3)
+
+
+def check_spec(scenario: Scenario) -> CheckSpec:
+    """The scenario as the numbers :mod:`control.checks` judges (its own bounds, not the flown ones)."""
+    f, w, nv, v, sf = scenario.formation, scenario.workspace, scenario.navigation, scenario.vehicles, scenario.safety
+    i, j, d = edge_arrays(scenario)
+    centers, radii = obstacle_arrays(scenario)
+    return CheckSpec(
+        n=int(scenario.n_vehicles), edges=np.stack([i, j], axis=1).astype(int).reshape(-1, 2), d_star=d,
+        d_low=float(f.d_low_m), d_up=float(f.d_up_m), rho_inf=float(f.rho_inf_m), r_c=float(f.enclosing_radius_m),
+        upper_bound=str(f.upper_bound),
+        offsets=None if f.offsets_m is None else np.asarray(f.offsets_m, dtype=float),
+        wall_center=np.asarray(w.center_m, dtype=float), wall_radius=float(w.radius_m), floor_z=float(w.floor_z_m),
+        obs_centers=centers, obs_radii=radii,
+        start=np.asarray(nv.start_m, dtype=float), waypoints=np.asarray(nv.waypoints_m, dtype=float).reshape(-1, 3),
+        k=float(nv.k), k_nf=float(nv.k_nf), normalize=bool(nv.normalize), max_speed=float(nv.max_speed_m_s),
+        waypoint_tolerance=float(nv.waypoint_tolerance_m), horizon_s=float(scenario.simulation.max_duration_s),
+        radius=float(v.radius_m), sigma=float(v.position_sigma_m), brake_accel=float(v.brake_accel_m_s2),
+        vehicle_max_speed=float(nv.vehicle_max_speed_m_s), contact_margin=float(sf.contact_margin_m),
+        setpoint_timeout_s=float(sf.setpoint_timeout_s), stale_telemetry_s=float(sf.stale_telemetry_s),
+        max_relative_speed=float(sf.max_relative_speed_m_s), rate_hz=float(scenario.gcs.rate_hz))
+
+
+def check_scenario(scenario: Scenario) -> list[Finding]:
+    """Every finding of :func:`control.checks.check_all` for this scenario (``formation check``)."""
+    return check_all(check_spec(scenario))
