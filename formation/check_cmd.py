@@ -4,7 +4,7 @@ One line per finding, ``PASS|WARN|FAIL name: detail``, then a summary line. Exit
 nothing fails (warnings allowed), 1 when a check fails, 2 when the file cannot be read or does
 not match the schema (the ConfigError message goes to stderr).
 
-:func:`require_flyable` is the same verdict for the commands that fly (``gcs``, ``simulate``,
+:func:`scenario.require_flyable` is the same verdict for the commands that fly (``gcs``, ``simulate``,
 ``demo``): they refuse a scenario that fails any check before starting anything, with the exit
 code they use for a bad scenario file.
 """
@@ -14,34 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import TYPE_CHECKING
 
 from scenario import ConfigError
 
-if TYPE_CHECKING:
-    from control.checks import Finding
-    from scenario import Scenario
-
 EXIT_OK, EXIT_FAIL, EXIT_BAD_FILE = 0, 1, 2
-
-
-class ScenarioRefused(ConfigError):
-    """A scenario that fails ``formation check``: refused like a bad file; ``failed`` names the checks."""
-
-    def __init__(self, path: str, failed: list[Finding]) -> None:
-        self.failed = failed
-        names = ", ".join(f.name for f in failed)
-        details = "; ".join(f"FAIL {f.name}: {f.detail}" for f in failed)
-        super().__init__(path, "", f"refused: fails formation check ({names}); nothing was started. {details}")
-
-
-def require_flyable(scenario: Scenario) -> None:
-    """Raise :class:`ScenarioRefused` (a ConfigError) when any check of ``formation check`` fails."""
-    from scenario import check_scenario
-
-    failed = [f for f in check_scenario(scenario) if not f.ok]
-    if failed:
-        raise ScenarioRefused(scenario.path, failed)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

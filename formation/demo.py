@@ -75,8 +75,7 @@ def _stop(proc: subprocess.Popen, name: str, grace_s: float = 10.0) -> int:
 def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: float = DEFAULT_SPEEDUP,
              base_port: int = 14540, joystick_port: int = 14600, timeout_s: float | None = None,
              progress: bool = True, lockstep: bool = True) -> DemoResult:
-    from formation.check_cmd import require_flyable
-    from scenario import load_scenario
+    from scenario import load_scenario, require_flyable
 
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts

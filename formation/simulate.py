@@ -226,7 +226,7 @@ def _write(path: Path, header: str, rows: np.ndarray, fmt: list[str]) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from formation.check_cmd import require_flyable
+    from scenario import require_flyable
 
     try:
         scenario = load_scenario(args.config)

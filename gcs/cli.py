@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.gcs_sysid <= 255:
         print(f"formation gcs: --gcs-sysid must be in 1..255, got {args.gcs_sysid}", file=sys.stderr)
         return ExitCode.USAGE
-    from formation.check_cmd import require_flyable
+    from scenario import require_flyable
 
     try:
         scenario = load_scenario(args.config)

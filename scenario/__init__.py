@@ -8,9 +8,16 @@ Below ``sim`` and ``gcs``. May import: ``control`` (whose specs it builds), the 
 numpy, yaml. Never imports ``sim``, ``gcs``, ``rundir`` or ``formation``.
 """
 
-from scenario.adapt import check_scenario, check_spec, control_spec, controller_from_scenario
+from scenario.adapt import (
+    ScenarioRefused,
+    check_scenario,
+    check_spec,
+    control_spec,
+    controller_from_scenario,
+    require_flyable,
+)
 from scenario.load import load_scenario, parse_scenario
 from scenario.model import ConfigError, Scenario
 
-__all__ = ["ConfigError", "Scenario", "check_scenario", "check_spec", "control_spec", "controller_from_scenario",
-           "load_scenario", "parse_scenario"]
+__all__ = ["ConfigError", "Scenario", "ScenarioRefused", "check_scenario", "check_spec", "control_spec",
+           "controller_from_scenario", "load_scenario", "parse_scenario", "require_flyable"]

@@ -4,6 +4,7 @@
   loop fly (:class:`control.law.ControlSpec`, bounds tightened by the position uncertainty);
 - :func:`check_spec` / :func:`check_scenario`: what ``formation check`` judges
   (:class:`control.checks.CheckSpec`, the scenario's own bounds);
+- :func:`require_flyable`: the same verdict for the commands that fly (:class:`ScenarioRefused`);
 - :func:`human_velocity_at`: the scripted human input u(t).
 """
 
@@ -15,7 +16,7 @@ from control.checks import CheckSpec, Finding, check_all
 from control.law import ControlSpec, FormationController
 from control.navigation import SphereWorld
 from control.ppc import Bounds, distance_uncertainty
-from scenario.model import Scenario
+from scenario.model import ConfigError, Scenario
 
 
 def sphere_world(scenario: Scenario) -> SphereWorld:
@@ -102,3 +103,20 @@ def check_spec(scenario: Scenario) -> CheckSpec:
 def check_scenario(scenario: Scenario) -> list[Finding]:
     """Every finding of :func:`control.checks.check_all` for this scenario (``formation check``)."""
     return check_all(check_spec(scenario))
+
+
+class ScenarioRefused(ConfigError):
+    """A scenario that fails ``formation check``: refused like a bad file; ``failed`` names the checks."""
+
+    def __init__(self, path: str, failed: list[Finding]) -> None:
+        self.failed = failed
+        names = ", ".join(f.name for f in failed)
+        details = "; ".join(f"FAIL {f.name}: {f.detail}" for f in failed)
+        super().__init__(path, "", f"refused: fails formation check ({names}); nothing was started. {details}")
+
+
+def require_flyable(scenario: Scenario) -> None:
+    """Raise :class:`ScenarioRefused` (a ConfigError) when any check of ``formation check`` fails."""
+    failed = [f for f in check_scenario(scenario) if not f.ok]
+    if failed:
+        raise ScenarioRefused(scenario.path, failed)
