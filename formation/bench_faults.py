@@ -155,12 +155,14 @@ class Intruder(threading.Thread):
     def run(self) -> None:
         from pymavlink.dialects.v20 import ardupilotmega as m2
 
+        from mavio.signing import signing_timestamp
+
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         plain = m2.MAVLink(None, srcSystem=255, srcComponent=190)
         forged = m2.MAVLink(None, srcSystem=255, srcComponent=190)
         forged.signing.secret_key = bytes(32)
         forged.signing.sign_outgoing = True
-        forged.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+        forged.signing.timestamp = signing_timestamp()
         k = 0
         while not self.stop_flag.wait(0.04):
             mav = plain if k % 2 == 0 else forged

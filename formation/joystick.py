@@ -53,7 +53,7 @@ import time
 from collections.abc import Callable
 from typing import Any, TextIO
 
-from formation.joystick_link import JoystickLink, LinkError, key_file_is_private, load_key, parse_to_url
+from formation.joystick_link import JoystickLink, parse_to_url
 from formation.joystick_mapping import NEUTRAL, Mapping, MappingError, Stick, load_mapping
 from formation.joystick_sources import (
     End,
@@ -67,6 +67,8 @@ from formation.joystick_sources import (
     Source,
     WallClock,
 )
+from mavio.errors import LinkError
+from mavio.keys import key_file_warning, load_key
 
 EXIT_OK, EXIT_LINK, EXIT_USAGE, EXIT_NO_DEVICE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 STOP_NEUTRAL_PACKETS = 5  # sent on Ctrl-C / SIGTERM; several, since UDP may drop one
@@ -289,7 +291,7 @@ def run(args: argparse.Namespace, device_opener: DeviceOpener | None = None, err
             key = load_key(args.key)
         except LinkError as exc:
             return fail(str(exc), EXIT_USAGE)
-        if not key_file_is_private(args.key):
+        if key_file_warning(args.key) is not None:
             err.write(f"formation joystick: warning: {args.key} is readable by other users\n")
     try:
         parse_to_url(args.to)

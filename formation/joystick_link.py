@@ -3,74 +3,33 @@
 One ``pymavlink`` MAVLink object per link (no process-global dialect state), sending to the
 ground station's ``udpout:HOST:PORT`` address and reading its replies (``mission_t``) from the
 same socket. Optional MAVLink 2 signing with a 32-byte key.
+
+Built from :mod:`mavio` (URL, key file, signing clock, the codec with
+:data:`mavio.signing.ACCEPT_UNSIGNED_POLICY`), not on :class:`gcs.links.Link`: that one is an asyncio
+transport whose input is driven by an event loop, while the joystick polls a plain non-blocking
+socket from its own fixed-rate loop (``fileno()`` + :meth:`JoystickLink.receive`) and needs none of the
+ground station's fast lane, routing or reconnects.
 """
 
 from __future__ import annotations
 
 import ipaddress
-import os
 import socket
-import stat
-import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from mavio.errors import LinkError
+from mavio.signing import ACCEPT_UNSIGNED_POLICY, SignedMAVLink, signing_timestamp
+from mavio.urls import LinkAddress, parse_url
+
 MAV_COMP_ID_MISSIONPLANNER = 190
 MISSION_T_NAME = "mission_t"
-# signing timestamps count 10 us units since 2015-01-01 00:00 UTC
-SIGNING_EPOCH_S = 1420070400
 
 
-class LinkError(ValueError):
-    """A bad --to URL or key file, or a socket that cannot be opened."""
-
-
-@dataclass(frozen=True)
-class Destination:
-    host: str
-    port: int
-
-
-def parse_to_url(url: str) -> Destination:
-    """``udpout:HOST:PORT`` (the ground station listens with udpin)."""
-    scheme, _, rest = url.partition(":")
-    host, _, port_s = rest.rpartition(":")
-    if scheme != "udpout" or not host or not port_s:
-        raise LinkError(f"--to {url!r}: expected udpout:HOST:PORT (the ground station listens with udpin)")
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise LinkError(f"--to {url!r}: port must be an integer") from None
-    if not 1 <= port <= 65535:
-        raise LinkError(f"--to {url!r}: port must be in 1..65535")
-    return Destination(host, port)
-
-
-def load_key(path: str | Path) -> bytes:
-    """A signing key file: exactly 32 raw bytes, or 64 hex digits (the ground station's reader: one format)."""
-    from gcs.links import LinkError as GcsLinkError
-    from gcs.links import load_signing_key
-
-    try:
-        return load_signing_key(str(path))
-    except GcsLinkError as exc:
-        raise LinkError(str(exc)) from exc
-
-
-def key_file_is_private(path: str | Path) -> bool:
-    """False when group or others may read the key file (worth a warning)."""
-    try:
-        return not (os.stat(path).st_mode & (stat.S_IRWXG | stat.S_IRWXO))
-    except OSError:
-        return True
-
-
-def signing_timestamp(wall_s: float | None = None) -> int:
-    now = time.time() if wall_s is None else wall_s
-    return int(max(now - SIGNING_EPOCH_S, 0.0) * 100_000)
+def parse_to_url(url: str) -> LinkAddress:
+    """``udpout:HOST:PORT`` (the ground station listens with udpin); :class:`mavio.errors.UrlError`."""
+    return parse_url(url, ("udpout",), what="--to", hint="the ground station listens with udpin")
 
 
 class _SocketFile:
@@ -106,16 +65,12 @@ class JoystickLink:
             self.sock.close()
             raise LinkError(f"--to {url!r}: cannot open a UDP socket: {exc.strerror or exc}") from exc
         self.sock.setblocking(False)
-        self.mav = mavlink2.MAVLink(_SocketFile(self.sock, self.addr), srcSystem=sysid, srcComponent=compid)
+        # replies (mission_t) may come unsigned; they only pace the script
+        self.mav = SignedMAVLink(_SocketFile(self.sock, self.addr), srcSystem=sysid, srcComponent=compid,
+                                 policy=ACCEPT_UNSIGNED_POLICY)
         self.signed = key is not None
         if key is not None:
-            # what mavutil's setup_signing does, on our own codec object
-            self.mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = signing_timestamp()
-            # replies (mission_t) may come unsigned; they only pace the script
-            self.mav.signing.allow_unsigned_callback = lambda _mav, _msgid: True
+            self.mav.enable_signing(key, link_id)
         self.sent_manual = 0
         self.sent_heartbeat = 0
         self.send_errors = 0

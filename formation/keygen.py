@@ -11,16 +11,10 @@ Exit codes: 0 written; 1 the file exists (without --force) or cannot be written.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import os
 import sys
 
-KEY_LEN = 32
-
-
-def fingerprint(key: bytes) -> str:
-    """16 hex digits identifying a key without revealing it."""
-    return hashlib.sha256(b"formation-signing-key-fingerprint\x00" + key).hexdigest()[:16]
+from mavio.keys import KEY_LEN, fingerprint
 
 
 def write_key(path: str, force: bool = False) -> str:

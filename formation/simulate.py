@@ -74,7 +74,7 @@ class QuadrotorFleet:
 
     def __init__(self, start_enu: np.ndarray, floor_z_m: float, physics_hz: float = 1000.0,
                  settle_tolerance_m: float = 0.05, max_takeoff_s: float = 60.0) -> None:
-        from control.frames import enu_to_ned, ned_to_enu
+        from mavio.geo import enu_to_ned, ned_to_enu
         from sim.fleet import Fleet, Mode
         from sim.params import load_vehicle_params
 

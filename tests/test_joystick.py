@@ -25,7 +25,7 @@ import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from formation import joystick
-from formation.joystick_link import mission_t_of, signing_timestamp
+from formation.joystick_link import mission_t_of
 from formation.joystick_mapping import (
     DEFAULT_MAPPING,
     NEUTRAL,
@@ -43,6 +43,7 @@ from formation.joystick_sources import (
     profile_velocity,
     velocity_to_stick,
 )
+from mavio.signing import signing_timestamp
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
