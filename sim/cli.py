@@ -135,7 +135,7 @@ def build_server(args: argparse.Namespace) -> Any:
             raise ValueError("--impair-vehicle needs an impairment (--loss, --delay-ms, ...)")
     key = None
     if args.key is not None:
-        from sim.signing import key_file_warning, load_key
+        from mavio.keys import key_file_warning, load_key
 
         key = load_key(args.key)
         warn = key_file_warning(args.key)

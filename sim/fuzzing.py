@@ -8,8 +8,8 @@ driven in-process on a server stepped with :meth:`sim.server.SimServer.step_offl
   plus a few it does not.
 * :class:`FrameFactory` - valid MAVLink 2 (and 1) frames of those messages with field values drawn
   from edge cases (NaN, +-inf, +-3.4e38, denormals, type minima/maxima, out-of-range enums and
-  commands), addressed mostly to the vehicle, signed when a key is given; built with pymavlink's
-  codec (its CRC and signing code).
+  commands), addressed mostly to the vehicle, signed when a key is given; framed with
+  :mod:`mavio.framing` (pymavlink's CRC, the spec's signature block).
 * :func:`mutate` - truncation, bit flips, wrong CRC, huge / wrong length byte, unknown message id,
   random bytes, garbage prefix, several frames in one datagram, bad signature, replay.
 * :class:`OfflineGCS` - a ground station talking to one vehicle of an offline server, and
@@ -18,7 +18,6 @@ driven in-process on a server stepped with :meth:`sim.server.SimServer.step_offl
 
 from __future__ import annotations
 
-import hashlib
 import math
 import re
 import struct
@@ -28,7 +27,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from sim.signing import now_10us
+from mavio.framing import IFLAG_SIGNED, pack_v1, pack_v2, signature_block
+from mavio.signing import signing_timestamp
 
 INTERESTING_FLOATS = (math.nan, math.inf, -math.inf, 0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 5.0, 4.0, 100.0, 1e6,
                       21196.0, 3.4e38, -3.4e38, 1e-45, -1e-45, 1e-38, 65535.0, -2147483648.0)
@@ -72,7 +72,7 @@ class FrameFactory:
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
-            self.mav.signing.timestamp = now_10us()
+            self.mav.signing.timestamp = signing_timestamp()
         self.history: list[bytes] = []  # signed frames sent, for replays
 
     # ------------------------------------------------------------------ values
@@ -162,26 +162,14 @@ class FrameFactory:
         mav.seq = (mav.seq + 1) % 256
         sign = (self.key is not None) if sign is None else sign
         if mavlink1 and cls.id < 256:
-            hdr = struct.pack("<BBBBBB", 254, len(payload), seq, mav.srcSystem, mav.srcComponent, cls.id)
-            body = hdr + payload
-        else:
-            p = payload
-            while len(p) > 1 and p[-1] == 0:
-                p = p[:-1]
-            flags = 1 if sign else 0
-            hdr = struct.pack("<BBBBBBBHB", 253, len(p), flags, 0, seq, mav.srcSystem, mav.srcComponent,
-                              cls.id & 0xFFFF, cls.id >> 16)
-            body = hdr + p
-        crc = m2.x25crc(body[1:])
-        crc.accumulate(bytes([cls.crc_extra]))
-        out = body + struct.pack("<H", crc.crc)
-        if sign and not (mavlink1 and cls.id < 256):
+            return pack_v1(payload, seq, mav.srcSystem, mav.srcComponent, cls.id, cls.crc_extra)
+        out = pack_v2(payload, seq, mav.srcSystem, mav.srcComponent, cls.id, cls.crc_extra,
+                      IFLAG_SIGNED if sign else 0)
+        if sign:
             k = key if key is not None else self.key
             assert k is not None
             mav.signing.timestamp += 1
-            ts = mav.signing.timestamp
-            out += struct.pack("<BLH", 0, ts & 0xFFFFFFFF, ts >> 32)
-            out += hashlib.sha256(k + out).digest()[:6]
+            out += signature_block(out, k, 0, mav.signing.timestamp)
             self.history.append(out)
         return out
 
@@ -254,7 +242,7 @@ class OfflineGCS:
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
-            self.mav.signing.timestamp = now_10us()
+            self.mav.signing.timestamp = signing_timestamp()
             self.mav.signing.allow_unsigned_callback = lambda mav, mid: False
         self.last: dict[str, Any] = {}
         self.acks: list[Any] = []

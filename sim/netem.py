@@ -28,25 +28,15 @@ import threading
 import time
 from typing import Any
 
+from mavio.urls import parse_url
 from sim.impair import ImpairmentSpec, add_impairment_arguments, link_pair, spec_from_args
 
 MAX_DATAGRAM = 65535
 
 
 def parse_endpoint(url: str, scheme: str) -> tuple[str, int]:
-    """``SCHEME:HOST:PORT`` -> (host, port) (ValueError naming the url)."""
-    if not isinstance(url, str) or not url.startswith(scheme + ":"):
-        raise ValueError(f"{url!r}: expected {scheme}:HOST:PORT")
-    host, sep, port_s = url[len(scheme) + 1:].rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"{url!r}: expected {scheme}:HOST:PORT")
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise ValueError(f"{url!r}: port {port_s!r} is not an integer") from None
-    if not 1 <= port <= 65535:
-        raise ValueError(f"{url!r}: port {port} out of range 1..65535")
-    return host, port
+    """``SCHEME:HOST:PORT`` -> (host, port) (:class:`mavio.errors.UrlError`, a ValueError, naming the url)."""
+    return parse_url(url, (scheme,)).endpoint
 
 
 class NetemRelay:

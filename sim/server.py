@@ -62,13 +62,17 @@ from typing import Any
 
 import numpy as np
 
+from mavio.framing import HEADER_LEN_V2, MARKER_V2, frame_length_v2
+from mavio.geo import ned_to_enu
+from mavio.keys import KEY_LEN, fingerprint
+from mavio.signing import REJECT_REASONS, signing_timestamp
+from mavio.urls import parse_url
 from sim.autopilot import AUTOPILOTS, Autopilot, TelemetryNoise, VehicleState
 from sim.faults import FaultRunner, scripted_faults
 from sim.fleet import Fleet
 from sim.impair import Impairment, ImpairmentSpec, link_pair
 from sim.params import VehicleParams, load_vehicle_params
-from sim.signing import KEY_LEN, fingerprint, now_10us
-from sim.world import World, ned_to_enu
+from sim.world import World
 
 MAX_DATAGRAM = 1200  # bytes; keeps --out datagrams under a typical path MTU
 MAX_LAG_WALL_S = 1.0
@@ -115,20 +119,8 @@ class SimError(RuntimeError):
 
 
 def parse_out(url: str) -> tuple[str, int]:
-    """``udpout:HOST:PORT`` -> (host, port)."""
-    if not isinstance(url, str) or not url.startswith("udpout:"):
-        raise ValueError(f"--out {url!r}: expected udpout:HOST:PORT")
-    rest = url[len("udpout:"):]
-    host, sep, port_s = rest.rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"--out {url!r}: expected udpout:HOST:PORT")
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise ValueError(f"--out {url!r}: port {port_s!r} is not an integer") from None
-    if not 1 <= port <= 65535:
-        raise ValueError(f"--out {url!r}: port {port} out of range 1..65535")
-    return host, port
+    """``udpout:HOST:PORT`` -> (host, port); :class:`mavio.errors.UrlError` (a ValueError) naming the url."""
+    return parse_url(url, ("udpout",), what="--out").endpoint
 
 
 class SimServer:
@@ -478,17 +470,17 @@ class SimServer:
         delay acts on them: the gate follows the ground station's progress, not the link's)."""
         self._heard_gcs = True
         k, n = 0, len(data)
-        while k + 10 <= n and data[k] == 0xFD:
+        while k + HEADER_LEN_V2 <= n and data[k] == MARKER_V2:
             plen = data[k + 1]
             at = LOCKSTEP_STAMPS.get(data[k + 7]) if data[k + 8] == 0 and data[k + 9] == 0 else None
             if at is not None:
-                payload = bytes(data[k + 10:k + 10 + plen]).ljust(at + 4, b"\0")  # MAVLink 2 trims zeros
+                payload = bytes(data[k + HEADER_LEN_V2:k + HEADER_LEN_V2 + plen]).ljust(at + 4, b"\0")  # zeros trimmed
                 t = int.from_bytes(payload[at:at + 4], "little") / 1000.0
                 # a ground station stamps what it has seen: never ahead, never long behind, never 0 (no time)
                 if self._gate_s < t <= self.fleet.t_s + 1.0 and t > max(0.0, self.fleet.t_s - 5.0):
                     self._gate_s = t
                     self._gate_wall = time.monotonic()
-            k += 12 + plen + (13 if data[k + 2] & 1 else 0)
+            k += frame_length_v2(plen, data[k + 2])
 
     def _release_uplinks(self, t: float) -> None:
         for i in self._impaired:
@@ -515,12 +507,15 @@ class SimServer:
         mav = ap.mav
         rej = self._rx_rejects[i]
         handled = 0
+        signing_rejects = [mav.reject_reasons[k] for k in REJECT_REASONS]
         try:
             msgs = mav.parse_buffer(data) or []
         except Exception:  # noqa: BLE001 - a malformed packet must not stop the simulator
             self.stats["rx_errors"] += 1
             rej["parse_error"] += 1
             msgs = []
+        for k, before in zip(REJECT_REASONS, signing_rejects, strict=True):  # counted by the codec, per frame
+            rej[k] += mav.reject_reasons[k] - before
         if mav.buf_len() > 0:  # a frame cut off by the end of the datagram: never glue it to the next one
             rej["truncated"] += 1
             self.stats["rx_errors"] += 1
@@ -533,9 +528,8 @@ class SimServer:
             if name == "BAD_DATA":
                 self.stats["rx_errors"] += 1
                 kind = _bad_data_kind(str(getattr(msg, "reason", "")))
-                if kind == "signature":
-                    kind = mav.take_reject()
-                rej[kind] += 1
+                if kind != "signature":  # a signing refusal is already counted by its reason, above
+                    rej[kind] += 1
                 continue
             if name.startswith("UNKNOWN_"):
                 rej["unknown_msgid"] += 1
@@ -597,7 +591,7 @@ class SimServer:
         if self._impaired:
             self._release_uplinks(t)
         if self.stats["chunks"] % 100 == 0:  # about once a simulated second: signing clock >= wall clock
-            ts = now_10us()
+            ts = signing_timestamp()
             for ap in self.autopilots:
                 ap.mav.tick_signing_clock(ts)
         for i, ap in enumerate(self.autopilots):

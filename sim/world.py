@@ -1,30 +1,15 @@
-"""The simulated world: geodetic origin, where each vehicle stands, true obstacles; frame conversions.
+"""The simulated world: geodetic origin, where each vehicle stands, true obstacles.
 
-Frames (all metres, right-handed):
+Frames (all metres, right-handed; conversions and the geodetic projection: :mod:`mavio.geo`):
 
 * **mission ENU**: x east, y north, z up, around the scenario ``origin`` (the frame of the
   config files, ``trajectory.csv`` and the ground station's control law).
 * **world NED**: x north, y east, z down, around the same origin; the frame of
-  :class:`sim.fleet.Fleet`. ``ned = ENU_TO_NED @ enu`` (the matrix is its own inverse).
+  :class:`sim.fleet.Fleet`.
 * **vehicle local NED**: world NED minus the vehicle's home (where it stood at boot); what the
   vehicle reports in LOCAL_POSITION_NED, like a real EKF whose origin is its first GPS fix.
 * **geodetic**: WGS-84 latitude/longitude in degrees, altitude AMSL in metres, what the vehicle
-  reports in GLOBAL_POSITION_INT / GPS_RAW_INT.
-
-Geodetic projection (:func:`enu_to_geodetic` / :func:`geodetic_to_enu`): a local tangent plane at
-the origin, equirectangular with the WGS-84 radii of curvature at the origin latitude phi0::
-
-    e2 = f (2 - f),  f = 1 / 298.257223563,  a = 6378137 m
-    M  = a (1 - e2) / (1 - e2 sin^2 phi0)^1.5        (meridional radius)
-    N  = a / (1 - e2 sin^2 phi0)^0.5                 (prime-vertical radius)
-    north = (lat - lat0) [rad] * M
-    east  = (lon - lon0) [rad] * N cos(phi0)
-    up    = alt - alt0
-
-The two functions are exact inverses of each other (linear maps); a ground station that uses the
-same formulas recovers mission ENU to the quantization of GLOBAL_POSITION_INT (1e-7 deg, about
-1.1 cm north-south, so < 0.6 cm with rounding; 1 mm vertical). Against a true ellipsoidal
-projection the error grows with the square of the distance (about 1 mm at 1 km at mid latitudes).
+  reports in GLOBAL_POSITION_INT / GPS_RAW_INT (:func:`mavio.geo.enu_to_geodetic`).
 """
 
 from __future__ import annotations
@@ -35,67 +20,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mavio.geo import GeoOrigin, enu_to_ned
+
 if TYPE_CHECKING:
     from formation.config import Scenario
 
-WGS84_A_M = 6378137.0
-WGS84_F = 1.0 / 298.257223563
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
-
-# ENU <-> NED: swap x/y and flip z. Symmetric and its own inverse.
-ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-NED_TO_ENU = ENU_TO_NED
-
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m AMSL (PX4 SITL's Zurich field)
 DEFAULT_SPACING_M = 2.0
-
-
-def enu_to_ned(v: np.ndarray) -> np.ndarray:
-    """Vectors (..., 3) from ENU to NED (positions, velocities, accelerations alike)."""
-    v = np.asarray(v, dtype=float)
-    return v[..., [1, 0, 2]] * np.array([1.0, 1.0, -1.0])
-
-
-def ned_to_enu(v: np.ndarray) -> np.ndarray:
-    """Vectors (..., 3) from NED to ENU."""
-    return enu_to_ned(v)
-
-
-@dataclass(frozen=True)
-class GeoOrigin:
-    """Geodetic origin of the mission frame (WGS-84 degrees, metres AMSL)."""
-
-    latitude_deg: float
-    longitude_deg: float
-    altitude_m: float
-
-    def radii_m(self) -> tuple[float, float]:
-        """(M, N cos(phi0)): metres per radian of latitude and of longitude at the origin."""
-        phi0 = math.radians(self.latitude_deg)
-        s2 = math.sin(phi0) ** 2
-        m = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
-        return m, n * math.cos(phi0)
-
-
-def enu_to_geodetic(enu_m: np.ndarray, origin: GeoOrigin) -> np.ndarray:
-    """Mission ENU (..., 3) -> (..., 3) of [latitude_deg, longitude_deg, altitude_m AMSL]."""
-    enu = np.asarray(enu_m, dtype=float)
-    m, n_cos = origin.radii_m()
-    lat = origin.latitude_deg + np.degrees(enu[..., 1] / m)
-    lon = origin.longitude_deg + np.degrees(enu[..., 0] / n_cos)
-    alt = origin.altitude_m + enu[..., 2]
-    return np.stack([lat, lon, alt], axis=-1)
-
-
-def geodetic_to_enu(geo: np.ndarray, origin: GeoOrigin) -> np.ndarray:
-    """Inverse of :func:`enu_to_geodetic`: (..., 3) [lat_deg, lon_deg, alt_m AMSL] -> mission ENU."""
-    g = np.asarray(geo, dtype=float)
-    m, n_cos = origin.radii_m()
-    east = np.radians(g[..., 1] - origin.longitude_deg) * n_cos
-    north = np.radians(g[..., 0] - origin.latitude_deg) * m
-    up = g[..., 2] - origin.altitude_m
-    return np.stack([east, north, up], axis=-1)
 
 
 @dataclass(frozen=True)

@@ -167,7 +167,7 @@ def test_px4_offboard_global_int_setpoints_and_loss_to_hold(sim):
     import numpy as np
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
-    from sim.world import enu_to_geodetic
+    from mavio.geo import enu_to_geodetic
 
     srv = sim("px4")
     ap = hover(srv)
@@ -209,7 +209,7 @@ def test_guided_yaw_stick_turns_and_x_y_are_ignored(sim):
 def test_condition_yaw_and_reposition_ardupilot(sim):
     import numpy as np
 
-    from sim.world import enu_to_geodetic
+    from mavio.geo import enu_to_geodetic
 
     srv = sim()
     ap = hover(srv)
@@ -230,7 +230,7 @@ def test_condition_yaw_and_reposition_ardupilot(sim):
 def test_reposition_px4_command_int_amsl(sim):
     import numpy as np
 
-    from sim.world import enu_to_geodetic
+    from mavio.geo import enu_to_geodetic
 
     srv = sim("px4")
     ap = hover(srv)

@@ -18,10 +18,12 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its dialect
 import pytest  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as m2  # noqa: E402
 
+from mavio.errors import KeyFileError  # noqa: E402
+from mavio.keys import key_file_warning, load_key  # noqa: E402
+from mavio.signing import signing_timestamp as now_10us  # noqa: E402
 from sim import cli  # noqa: E402
 from sim.fuzzing import OfflineGCS  # noqa: E402
 from sim.server import SimError, SimServer  # noqa: E402
-from sim.signing import KeyFileError, key_file_warning, load_key, now_10us  # noqa: E402
 from sim.world import default_world  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +55,7 @@ def test_load_key_refuses_bad_files_without_leaking(tmp_path, data):
 
 def test_fingerprint_matches_formation_keygen():
     from formation.keygen import fingerprint as keygen_fingerprint
-    from sim.signing import fingerprint
+    from mavio.keys import fingerprint
 
     assert fingerprint(KEY) == keygen_fingerprint(KEY) and KEY.hex()[:16] not in fingerprint(KEY)
 
@@ -164,7 +166,7 @@ def test_cli_key_logs_no_key_material(tmp_path, capsys):
     assert "chmod 600" in err
     text = (log / "events.jsonl").read_text()
     events = [json.loads(x) for x in text.splitlines()]
-    from sim.signing import fingerprint
+    from mavio.keys import fingerprint
 
     assert any(e["kind"] == "signing" and e["detail"] == {"enabled": True, "by": "key file",
                                                           "fingerprint": fingerprint(KEY)} for e in events)

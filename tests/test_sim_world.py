@@ -10,18 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mavio.geo import ENU_TO_NED, GeoOrigin, enu_to_geodetic, enu_to_ned, geodetic_to_enu, ned_to_enu
 from sim.params_mav import ParamError, ardupilot_params, px4_params
-from sim.world import (
-    ENU_TO_NED,
-    GeoOrigin,
-    World,
-    default_world,
-    enu_to_geodetic,
-    enu_to_ned,
-    geodetic_to_enu,
-    ned_to_enu,
-    world_from_scenario,
-)
+from sim.world import World, default_world, world_from_scenario
 
 
 def test_enu_ned_swap_axes_and_flip_z():

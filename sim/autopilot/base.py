@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from mavio.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu, ned_to_enu
 from sim.estimator import DEFAULT_POSITION_NOISE, PositionErrorLevel, PositionErrorModel, position_noise_level
 from sim.fleet import Fleet, Mode
 from sim.params_mav import ParamError, ParamTable
 from sim.signing import SimMAVLink
-from sim.world import GeoOrigin, enu_to_geodetic, geodetic_to_enu, ned_to_enu
 
 m2 = mavlink2
 
@@ -99,9 +99,6 @@ SENSORS_PRESENT = (m2.MAV_SYS_STATUS_SENSOR_3D_GYRO | m2.MAV_SYS_STATUS_SENSOR_3
                    | m2.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
                    | m2.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | m2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                    | m2.MAV_SYS_STATUS_AHRS | m2.MAV_SYS_STATUS_SENSOR_BATTERY | m2.MAV_SYS_STATUS_PREARM_CHECK)
-
-
-SIGNING_EPOCH_UNIX_S = 1420070400.0  # 2015-01-01 00:00:00 UTC, the MAVLink signing epoch
 
 
 def int_param(v: float) -> int | None:
