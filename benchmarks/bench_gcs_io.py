@@ -129,7 +129,7 @@ def _vehicles(n: int, slot: int, hz: float, seconds: float, conn) -> None:
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
     from gcs.codec import encode
-    from gcs.vehicle import TangentPlane
+    from mavio.geo import TangentPlane
 
     _pin(1)
     base = PORT_BLOCK + 250 * slot
@@ -301,7 +301,8 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
     from gcs.links import after_receive, send_payload_rows
     from gcs.station import GroundStation
     from gcs.telemetry import POS_T
-    from gcs.vehicle import TangentPlane, fleet_positions, fleet_yaws
+    from gcs.vehicle import fleet_positions, fleet_yaws
+    from mavio.geo import TangentPlane
 
     base = PORT_BLOCK + 250 * slot
     loop = asyncio.get_running_loop()
@@ -373,7 +374,7 @@ def _mavutil(n: int, slot: int, ready, conn, profile: str | None = None) -> None
     from pymavlink import mavutil
 
     from control.frames import world_to_heading_frd
-    from gcs.vehicle import TangentPlane
+    from mavio.geo import TangentPlane
 
     base = PORT_BLOCK + 250 * slot
     plane = TangentPlane(*ORIGIN)
@@ -460,9 +461,11 @@ def breakdown(n: int = 200, frames: int = 100) -> dict:
     from gcs.adapters import SETPOINT_MSG_ID, ArduPilot, velocity_payloads
     from gcs.codec import FAST, decode_datagram, pack_payload
     from gcs.commands import Commander
-    from gcs.links import Link, new_codec, parse_url
+    from gcs.links import Link, new_codec
     from gcs.station import GroundStation
-    from gcs.vehicle import FIELD_MESSAGE_IDS, TangentPlane, VehicleState, fleet_positions
+    from gcs.vehicle import FIELD_MESSAGE_IDS, VehicleState, fleet_positions
+    from mavio.geo import TangentPlane
+    from mavio.urls import parse_url
 
     plane = TangentPlane(*ORIGIN)
     geo = [plane.to_geodetic(p) for p in _formation(n)]

@@ -47,7 +47,8 @@ async def receive(links: int, seconds: float) -> tuple[list, float]:
     import numpy as np
 
     from gcs.links import open_link
-    from gcs.vehicle import TangentPlane, VehicleState
+    from gcs.vehicle import VehicleState
+    from mavio.geo import TangentPlane
 
     plane = TangentPlane(47.397742, 8.545594, 488.0)
     states = {}

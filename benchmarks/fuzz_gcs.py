@@ -22,6 +22,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
 from gcs.fuzzing import SYSTEM_IDS, Target, make_input
+from mavio.signing import signing_timestamp
 
 KEY = bytes(range(32))
 
@@ -33,7 +34,7 @@ def seed_vehicles(t: Target, key: bytes | None) -> None:
         if key is not None:
             mav.signing.secret_key = key
             mav.signing.sign_outgoing = True
-            mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)
+            mav.signing.timestamp = signing_timestamp()
         t.feed("vehicle", bytes(m2.MAVLink_heartbeat_message(2, 3, 81, 4, 3, 3).pack(mav)))
 
 

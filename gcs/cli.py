@@ -57,7 +57,7 @@ def is_loopback_url(url: str) -> bool:
     """Whether a link URL stays on this machine (127.0.0.0/8, ::1, localhost; serial counts as local)."""
     import ipaddress
 
-    from gcs.links import parse_url
+    from mavio.urls import parse_url
 
     addr = parse_url(url)
     if addr.kind == "serial":
@@ -72,8 +72,10 @@ def is_loopback_url(url: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from formation.config import ConfigError, load_scenario
-    from gcs.links import LinkError, load_signing_key, parse_url
     from gcs.mission import ExitCode
+    from mavio.errors import LinkError
+    from mavio.keys import load_key
+    from mavio.urls import parse_url
 
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -112,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     key = None
     if args.key:
         try:
-            key = load_signing_key(args.key)
+            key = load_key(args.key)
         except LinkError as exc:
             print(f"formation gcs: {exc}", file=sys.stderr)
             return ExitCode.USAGE
@@ -141,7 +143,7 @@ async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str 
     from gcs.mission import Mission, MissionOptions
     from gcs.rundir import RunDir, StatusLine
     from gcs.station import GroundStation
-    from gcs.vehicle import TangentPlane
+    from mavio.geo import TangentPlane
 
     o = scenario.origin
     h = scenario.human

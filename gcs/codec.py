@@ -3,7 +3,7 @@
 pymavlink's parser walks a byte buffer through several copies and method calls per frame (6.5 to
 10 us a message on this machine); at 200 vehicles x 50 Hz x 2 messages that alone is a quarter of a
 core. A UDP datagram always holds whole frames, so it can be cut up directly: header fields by index,
-the CRC with ``fastcrc`` (already pymavlink's own CRC backend), the payload with the message class's
+the CRC with pymavlink's own CRC backend (``fastcrc``; :mod:`mavio.framing`), the payload with the message class's
 ``struct`` unpacker, and the message object filled in one dict assignment (1.2 to 1.8 us a message as
 value tuples, 2.7 to 4.7 us as objects; see ``benchmarks/bench_gcs_io.py``).
 
@@ -19,16 +19,11 @@ BAD_DATA and never glued to the next datagram.
 from __future__ import annotations
 
 import operator
-import struct
 from typing import Any
 
-from fastcrc import crc16
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-MARKER_V2 = 0xFD
-HEADER_LEN = 10
-_mcrf4xx = crc16.mcrf4xx
-_HEADER = struct.Struct("<BBBBBBBHB")
+from mavio.framing import HEADER_LEN_V2, MARKER_V2, mcrf4xx, pack_v2
 
 
 def _same(values: tuple) -> tuple:
@@ -95,10 +90,10 @@ def decode_datagram(mav: Any, data: bytes, field_ids: frozenset[int] = frozenset
     k = 0
     n = len(data)
     while k < n:
-        if data[k] != MARKER_V2 or k + HEADER_LEN + 2 > n or data[k + 2] != 0:
+        if data[k] != MARKER_V2 or k + HEADER_LEN_V2 + 2 > n or data[k + 2] != 0:
             break  # MAVLink 1, signed, garbage or a short tail: pymavlink from here on
         plen = data[k + 1]
-        end = k + HEADER_LEN + plen
+        end = k + HEADER_LEN_V2 + plen
         if end + 2 > n:
             break
         msgid = data[k + 7] | data[k + 8] << 8 | data[k + 9] << 16
@@ -107,9 +102,9 @@ def decode_datagram(mav: Any, data: bytes, field_ids: frozenset[int] = frozenset
             out.extend(mav.parse_buffer(data[k:end + 2]) or ())  # a whole frame: nothing is left behind
             k = end + 2
             continue
-        if _mcrf4xx(spec.extra, _mcrf4xx(data[k + 1:end], 0xFFFF)) != data[end] | data[end + 1] << 8:
+        if mcrf4xx(spec.extra, mcrf4xx(data[k + 1:end], 0xFFFF)) != data[end] | data[end + 1] << 8:
             break  # pymavlink reports the CRC error and resynchronises exactly as it always does
-        payload = data[k + HEADER_LEN:end]
+        payload = data[k + HEADER_LEN_V2:end]
         if plen != spec.size:  # MAVLink 2 trims trailing zeros; newer senders may add extensions we do not know
             payload = payload + bytes(spec.size - plen) if plen < spec.size else payload[:spec.size]
         item = (msgid, data[k + 5], data[k + 6], data[k + 4], spec.field_order(spec.unpacker.unpack(payload)),
@@ -134,7 +129,7 @@ def to_message(item: tuple) -> Any:
     msgid, src, comp, seq, values, frame = item
     plen = frame[1]
     header = _Header(msgid, 0, 0, plen, seq, src, comp)
-    return FAST[msgid].build(values, header, bytearray(frame), frame[HEADER_LEN:HEADER_LEN + plen],
+    return FAST[msgid].build(values, header, bytearray(frame), frame[HEADER_LEN_V2:HEADER_LEN_V2 + plen],
                              frame[-2] | frame[-1] << 8)
 
 
@@ -149,16 +144,9 @@ def encode(mav: Any, msg: Any) -> bytes | None:
 
 
 def frame(mav: Any, spec: _Spec, payload: bytes) -> bytes:
-    """Header + payload (trailing zeros trimmed, as MAVLink 2 does) + CRC, with ``mav``'s sequence
-    number and ids (the caller advances ``mav.seq``)."""
-    plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:
-        plen -= 1
-    msgid = spec.msgid
-    head = _HEADER.pack(MARKER_V2, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
-    body = head + payload[:plen]
-    crc = _mcrf4xx(spec.extra, _mcrf4xx(body[1:], 0xFFFF))
-    return body + bytes((crc & 0xFF, crc >> 8))
+    """Header + payload (trailing zeros trimmed, as MAVLink 2 does) + CRC (:func:`mavio.framing.pack_v2`),
+    with ``mav``'s sequence number and ids (the caller advances ``mav.seq``)."""
+    return pack_v2(payload, mav.seq, mav.srcSystem, mav.srcComponent, spec.msgid, spec.extra[0])
 
 
 def pack_payload(mav: Any, msgid: int, payload: bytes) -> bytes:

@@ -27,9 +27,10 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.human import HumanInput
-from gcs.links import Link, parse_url
+from gcs.links import Link
 from gcs.station import GroundStation
-from gcs.vehicle import TangentPlane
+from mavio.geo import TangentPlane
+from mavio.urls import parse_url
 
 PLANE = TangentPlane(47.397742, 8.545594, 488.0)
 SYSTEM_IDS = (1, 2, 3)

@@ -1,4 +1,5 @@
-"""MAVLink links: pymavlink-style URLs -> non-blocking asyncio transports.
+"""MAVLink links: pymavlink-style URLs (parsed by :func:`mavio.urls.parse_url`) -> non-blocking asyncio
+transports. Signing: :mod:`mavio.signing`; key files: :mod:`mavio.keys`.
 
 Supported URLs (the same spellings as pymavlink / MAVProxy):
 
@@ -18,16 +19,13 @@ and the link keeps running.
 from __future__ import annotations
 
 import asyncio
-import hashlib
 import logging
 import os
 import select
 import socket
 import termios
-import time
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -35,6 +33,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs import telemetry
 from gcs.codec import FAST, decode_datagram, encode, pack_payload, to_message
+from mavio.errors import LinkError
+from mavio.signing import GROUND_STATION_POLICY, SignedMAVLink
+from mavio.urls import SERIAL_BAUDS, LinkAddress, parse_url
 
 log = logging.getLogger("gcs.links")
 
@@ -44,143 +45,19 @@ UDP_RCVBUF_BYTES = 8 * 1024 * 1024  # absorbs bursts from many vehicles while th
 MessageHandler = Callable[["Link", Any], None]
 
 
-class LinkError(OSError):
-    """A link URL that cannot be parsed or opened."""
-
-
-@dataclass(frozen=True)
-class LinkAddress:
-    kind: str  # "udpin", "udpout", "tcp", "serial"
-    host: str = ""
-    port: int = 0
-    device: str = ""
-    baud: int = 0
-
-
-def parse_url(url: str) -> LinkAddress:
-    """Parse a pymavlink-style URL; raises LinkError naming the URL and the problem."""
-    u = url.strip()
-    for kind in ("udpin", "udpout", "udp", "tcp"):
-        prefix = kind + ":"
-        if u.startswith(prefix):
-            rest = u[len(prefix):]
-            host, sep, port_s = rest.rpartition(":")
-            if not sep or not host:
-                raise LinkError(f"{url!r}: expected {kind}:HOST:PORT")
-            try:
-                port = int(port_s)
-            except ValueError:
-                raise LinkError(f"{url!r}: port {port_s!r} is not an integer") from None
-            if not 0 < port < 65536:
-                raise LinkError(f"{url!r}: port {port} out of range 1..65535")
-            # pymavlink's bare "udp:" means listen
-            return LinkAddress("udpin" if kind == "udp" else kind, host=host, port=port)
-    rest = u[len("serial:"):] if u.startswith("serial:") else u
-    if rest.startswith("/") or rest.upper().startswith("COM"):
-        for sep in (",", ":"):
-            dev, s, baud_s = rest.rpartition(sep)
-            if s and dev:
-                try:
-                    baud = int(baud_s)
-                except ValueError:
-                    raise LinkError(f"{url!r}: baud rate {baud_s!r} is not an integer") from None
-                if baud not in _BAUDS:
-                    raise LinkError(f"{url!r}: unsupported baud rate {baud} "
-                                    f"(supported: {', '.join(map(str, sorted(_BAUDS)))})")
-                return LinkAddress("serial", device=dev, baud=baud)
-        raise LinkError(f"{url!r}: a serial device needs a baud rate, e.g. {rest},57600")
-    raise LinkError(f"{url!r}: unknown link type (use udpin:, udpout:, tcp: or DEVICE,BAUD)")
-
-
-_BAUDS = {b: getattr(termios, f"B{b}") for b in (9600, 19200, 38400, 57600, 115200, 230400, 460800,
-                                                   500000, 921600, 1000000, 1500000, 2000000)
-          if hasattr(termios, f"B{b}")}
-
-
-SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 00:00 UTC; signing timestamps count 10 us from there
-
-
-def load_signing_key(path: str) -> bytes:
-    """A MAVLink 2 signing key file: 32 raw bytes or 64 hex digits. Errors never show the content."""
-    try:
-        data = open(path, "rb").read()  # noqa: SIM115 - tiny file
-    except OSError as exc:
-        raise LinkError(f"--key {path}: cannot read file: {exc.strerror or exc}") from exc
-    if len(data) == 32:
-        return data
-    try:
-        text = data.decode("ascii").strip()
-        key = bytes.fromhex(text) if len(text) == 64 else b""
-    except (UnicodeDecodeError, ValueError):
-        key = b""
-    if len(key) != 32:
-        raise LinkError(f"--key {path}: must hold exactly 32 bytes (or 64 hex digits); it has {len(data)} bytes")
-    return key
-
-
-NEW_STREAM_WINDOW_10US = 6_000_000  # a new signed stream may start at most one minute behind our clock
-
-
-class GcsMAVLink(mavlink2.MAVLink):
-    """pymavlink's codec with a stricter incoming signature check.
-
-    pymavlink records a packet's timestamp for its stream (link id, system, component) *before* it
-    checks the signature, so one forged or bit-flipped packet with a far-future timestamp would make
-    every later genuine packet of that stream look like a replay (a one-packet denial of service).
-    Here the signature is checked first and only a correctly signed packet moves the stream's
-    timestamp (as ArduPilot's ``mavlink_signature_check``). Replays (timestamp not above the last
-    accepted one of the stream, or a new stream more than a minute behind our clock) are refused.
-    Every refusal is counted in ``reject_reasons``: ``unsigned``, ``bad_signature``, ``replay``."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.reject_reasons = {"unsigned": 0, "bad_signature": 0, "replay": 0}
-        self._signed_reject: str | None = None
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
-        sg = self.signing
-        assert sg.secret_key is not None
-        h = hashlib.sha256()
-        h.update(sg.secret_key)
-        h.update(msgbuf[:-6])
-        if h.digest()[:6] != bytes(msgbuf[-6:]):
-            self._signed_reject = "bad_signature"
-            return False
-        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
-        timestamp = tlow + (thigh << 32)
-        stream = (msgbuf[-13], srcSystem, srcComponent)
-        last = sg.stream_timestamps.get(stream)
-        if (last is not None and timestamp <= last) or (last is None and timestamp + NEW_STREAM_WINDOW_10US
-                                                        < sg.timestamp):
-            self._signed_reject = "replay"
-            return False
-        sg.stream_timestamps[stream] = timestamp
-        sg.timestamp = max(sg.timestamp, timestamp)
-        return True
-
-    def _refuse(self, _mav: Any, _msg_id: int) -> bool:
-        why = self._signed_reject or "unsigned"
-        self._signed_reject = None
-        self.reject_reasons[why] += 1
-        return False
-
-
 def new_codec(src_system: int, src_component: int = MAV_COMP_ID_MISSIONPLANNER, key: bytes | None = None,
               link_id: int = 0) -> Any:
     """A fresh MAVLink 2 codec (own sequence numbers and parser state).
 
     With ``key``: every outgoing message is signed (``link_id`` tells this link's stream apart, the
-    timestamp starts at the wall clock and only grows) and only correctly signed input is accepted;
-    anything else (unsigned, wrongly signed, replayed) becomes BAD_DATA and is counted by reason in
-    ``mav.reject_reasons``, never dispatched."""
-    mav = GcsMAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    timestamp starts at the wall clock and only grows) and only correctly signed input is accepted
+    (:func:`mavio.signing.check_signature`, :data:`mavio.signing.GROUND_STATION_POLICY`: nothing
+    unsigned); anything else (unsigned, wrongly signed, replayed) becomes BAD_DATA and is counted by
+    reason in ``mav.reject_reasons``, never dispatched."""
+    mav = SignedMAVLink(None, srcSystem=src_system, srcComponent=src_component, policy=GROUND_STATION_POLICY)
     mav.robust_parsing = True  # garbage bytes become BAD_DATA instead of exceptions
     if key is not None:
-        mav.signing.secret_key = key
-        mav.signing.sign_outgoing = True
-        mav.signing.link_id = link_id & 0xFF
-        mav.signing.timestamp = int(max(time.time() - SIGNING_EPOCH_S, 0.0) * 100_000)
-        mav.signing.allow_unsigned_callback = mav._refuse  # refuse, but count it by reason
+        mav.enable_signing(key, link_id)
     return mav
 
 
@@ -814,7 +691,7 @@ def _open_serial(device: str, baud: int) -> int:
         cflag |= termios.CS8 | termios.CREAD | termios.CLOCAL
         cc[termios.VMIN] = 0
         cc[termios.VTIME] = 0
-        speed = _BAUDS[baud]
+        speed = SERIAL_BAUDS[baud]
         termios.tcsetattr(fd, termios.TCSANOW, [iflag, oflag, cflag, lflag, speed, speed, cc])
     except Exception:
         os.close(fd)

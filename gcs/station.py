@@ -21,7 +21,8 @@ from gcs.commands import Commander
 from gcs.forward import Forwarder
 from gcs.human import HumanInput
 from gcs.links import Link, open_link
-from gcs.vehicle import FIELD_MESSAGE_IDS, MAV_TYPE_GCS, TangentPlane, VehicleState
+from gcs.vehicle import FIELD_MESSAGE_IDS, MAV_TYPE_GCS, VehicleState
+from mavio.geo import TangentPlane
 
 log = logging.getLogger("gcs.station")
 

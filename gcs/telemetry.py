@@ -314,7 +314,7 @@ def apply(f, i, samples, peaks, gaps, row, msgid, component, seq, v, wall_s, win
         f[row, REL_ALT] = v[4] / 1000.0
         if i[row, USE_LOCAL]:
             return OK
-        # gcs.vehicle.TangentPlane.to_enu, operation for operation
+        # mavio.geo.geodetic_to_enu with the degree -> radian factor folded into metres_per_degree
         f[row, POS_X] = (v[2] * 1e-7 - f[row, LON0]) * f[row, EAST_PER_DEG]
         f[row, POS_Y] = (v[1] * 1e-7 - f[row, LAT0]) * f[row, NORTH_PER_DEG]
         f[row, POS_Z] = v[3] / 1000.0 - f[row, ALT0]

@@ -1,8 +1,8 @@
 """Per-vehicle state in the mission frame (ENU metres around the scenario origin).
 
-Positions come from GLOBAL_POSITION_INT projected onto the scenario origin (local tangent plane,
-equirectangular with the WGS-84 meridional radius M and prime-vertical radius N at the origin
-latitude: x = N cos(lat0) dlon, y = M dlat, z = alt_amsl - origin_alt), or, with
+Positions come from GLOBAL_POSITION_INT projected onto the scenario origin (:mod:`mavio.geo`: local
+tangent plane, equirectangular with the WGS-84 meridional radius M and prime-vertical radius N at the
+origin latitude: x = N cos(lat0) dlon, y = M dlat, z = alt_amsl - origin_alt), or, with
 ``position_source: local``, from LOCAL_POSITION_NED plus the vehicle's configured ENU offset.
 Yaw comes from ATTITUDE (NED, radians from north, clockwise), armed and mode from HEARTBEAT.
 
@@ -28,17 +28,13 @@ import math
 import operator
 import time
 from collections import deque
-from dataclasses import dataclass
-from functools import cached_property
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs import telemetry
-
-WGS84_A_M = 6378137.0
-WGS84_E2 = 6.69437999014e-3
+from mavio.geo import TangentPlane
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
@@ -46,37 +42,6 @@ MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 MAV_LANDED_STATE_ON_GROUND = 1
-
-
-@dataclass(frozen=True)
-class TangentPlane:
-    """Forward/inverse equirectangular projection around a geodetic origin."""
-
-    lat0_deg: float
-    lon0_deg: float
-    alt0_m: float
-
-    @cached_property
-    def radii_m(self) -> tuple[float, float]:
-        s = math.sin(math.radians(self.lat0_deg))
-        w = 1.0 - WGS84_E2 * s * s
-        m = WGS84_A_M * (1.0 - WGS84_E2) / w ** 1.5  # meridional
-        n = WGS84_A_M / math.sqrt(w)  # prime vertical
-        return m, n
-
-    @cached_property
-    def metres_per_degree(self) -> tuple[float, float]:
-        """(east per degree of longitude, north per degree of latitude): every position costs two products."""
-        m, n = self.radii_m
-        return math.radians(1.0) * n * math.cos(math.radians(self.lat0_deg)), math.radians(1.0) * m
-
-    def to_enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> np.ndarray:
-        east, north = self.metres_per_degree
-        return np.array(((lon_deg - self.lon0_deg) * east, (lat_deg - self.lat0_deg) * north, alt_m - self.alt0_m))
-
-    def to_geodetic(self, enu: np.ndarray) -> tuple[float, float, float]:
-        east, north = self.metres_per_degree
-        return self.lat0_deg + enu[1] / north, self.lon0_deg + enu[0] / east, self.alt0_m + enu[2]
 
 
 MAX_PREDICT_S = 0.2  # a position is extrapolated with its velocity at most this far

@@ -13,9 +13,11 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
 from gcs.codec import FAST, decode_datagram, encode, pack_payload, to_message
 from gcs.commands import Commander
-from gcs.links import Link, new_codec, parse_url
+from gcs.links import Link, new_codec
 from gcs.station import GroundStation
-from gcs.vehicle import TangentPlane, VehicleClock
+from gcs.vehicle import VehicleClock
+from mavio.geo import TangentPlane
+from mavio.urls import parse_url
 
 _RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
            "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),

@@ -22,7 +22,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.vehicle import TangentPlane
+from mavio.geo import TangentPlane
 
 GUIDED, LAND, LOITER = 4, 9, 5
 PX4_OFFBOARD = 6 << 16

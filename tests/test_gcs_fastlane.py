@@ -16,10 +16,12 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 from gcs import telemetry
 from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
 from gcs.commands import Commander
-from gcs.links import Link, after_receive, open_link, parse_url, send_payloads
+from gcs.links import Link, after_receive, open_link, send_payloads
 from gcs.station import GroundStation
 from gcs.tlog import TlogWriter
-from gcs.vehicle import TangentPlane, fleet_positions, fleet_yaws
+from gcs.vehicle import fleet_positions, fleet_yaws
+from mavio.geo import TangentPlane
+from mavio.urls import parse_url
 
 PLANE = TangentPlane(47.0, 8.0, 400.0)
 

@@ -20,7 +20,8 @@ from formation import keygen
 from gcs.cli import is_loopback_url
 from gcs.forward import Forwarder
 from gcs.fuzzing import KINDS, Target, make_input
-from gcs.links import SIGNING_EPOCH_S, new_codec
+from gcs.links import new_codec
+from mavio.signing import SIGNING_EPOCH_UNIX_S as SIGNING_EPOCH_S
 
 KEY = bytes(range(32))
 
@@ -202,7 +203,7 @@ def test_keygen_creates_private_key_refuses_overwrite_and_prints_only_a_fingerpr
 
 
 def test_keygen_key_loads_in_the_ground_station(tmp_path):
-    from gcs.links import load_signing_key
+    from mavio.keys import load_key as load_signing_key
 
     keygen.write_key(str(tmp_path / "k"))
     assert len(load_signing_key(str(tmp_path / "k"))) == 32

@@ -17,11 +17,15 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 from gcs.commands import Commander, CommandError, CommandTimeoutError
 from gcs.forward import Forwarder
 from gcs.human import HumanInput
-from gcs.links import LinkError, open_link, parse_url
+from gcs.links import open_link
 from gcs.loop import Pacer, goto_velocity
 from gcs.supervisor import Level, Supervisor, VehicleHealth
 from gcs.tlog import TlogWriter
-from gcs.vehicle import TangentPlane, VehicleClock, VehicleState
+from gcs.vehicle import VehicleClock, VehicleState
+from mavio.errors import LinkError
+from mavio.geo import TangentPlane
+from mavio.signing import signing_timestamp
+from mavio.urls import parse_url
 
 VEH = m2.MAVLink(None, srcSystem=7, srcComponent=1)
 
@@ -111,7 +115,7 @@ def test_udpin_with_several_systems_sends_each_its_own_messages():
 
 
 def test_signed_link_accepts_only_correctly_signed_input(tmp_path):
-    from gcs.links import load_signing_key
+    from mavio.keys import load_key as load_signing_key
 
     key = bytes(range(32))
     (tmp_path / "k.hex").write_text(key.hex() + "\n")
@@ -132,7 +136,7 @@ def test_signed_link_accepts_only_correctly_signed_input(tmp_path):
             if k is not None:
                 mav.signing.secret_key = k
                 mav.signing.sign_outgoing = True
-                mav.signing.timestamp = int((__import__("time").time() - 1420070400) * 100_000)  # 10 us since 2015
+                mav.signing.timestamp = signing_timestamp()  # 10 us since 2015
             s.sendto(m2.MAVLink_heartbeat_message(2, 3, 0, 4, 3, 3).pack(mav), ("127.0.0.1", 26204))
         await asyncio.sleep(0.1)
         link.send(m2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
