@@ -117,8 +117,8 @@ class TangentPlane:
     @cached_property
     def metres_per_degree(self) -> tuple[float, float]:
         """(east per degree of longitude, north per degree of latitude), for a compiled projection that
-        folds the degree -> radian factor into one product (``gcs.telemetry``; within 2e-12 m of
-        :meth:`to_enu` at 1 km)."""
+        folds the degree -> radian factor into one product (``gcs.telemetry``; it differs from
+        :meth:`to_enu` by rounding only, < 1e-12 m within 1 km)."""
         m, n_cos = self.origin.radii_m()
         return math.radians(1.0) * n_cos, math.radians(1.0) * m
 
