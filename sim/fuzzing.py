@@ -28,7 +28,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
 from mavio.framing import IFLAG_SIGNED, pack_v1, pack_v2, signature_block
-from mavio.signing import signing_timestamp
+from mavio.signing import GROUND_STATION_POLICY, SignedMAVLink, signing_timestamp
 
 INTERESTING_FLOATS = (math.nan, math.inf, -math.inf, 0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 5.0, 4.0, 100.0, 1e6,
                       21196.0, 3.4e38, -3.4e38, 1e-45, -1e-45, 1e-38, 65535.0, -2147483648.0)
@@ -237,13 +237,10 @@ class OfflineGCS:
     def __init__(self, srv: Any, i: int = 0, key: bytes | None = None, sysid: int = 255) -> None:
         self.srv = srv
         self.i = i
-        self.mav = m2.MAVLink(None, srcSystem=sysid, srcComponent=190)
+        self.mav = SignedMAVLink(None, srcSystem=sysid, srcComponent=190, policy=GROUND_STATION_POLICY)
         self.mav.robust_parsing = True
         if key is not None:
-            self.mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.timestamp = signing_timestamp()
-            self.mav.signing.allow_unsigned_callback = lambda mav, mid: False
+            self.mav.enable_signing(key)
         self.last: dict[str, Any] = {}
         self.acks: list[Any] = []
         self.statustexts: list[str] = []
