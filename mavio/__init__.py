@@ -4,4 +4,7 @@ URLs, key files, fingerprints, the signing policy (one ``check_signature``), fra
 signing epoch, the MAVLink frame conventions (ENU/NED, geodetic tangent plane) and one error hierarchy.
 Below ``sim`` and ``gcs``.
 May import: the standard library, numpy, pymavlink. Never imports anything else of ours.
+
+Modules: :mod:`mavio.errors`, :mod:`mavio.urls`, :mod:`mavio.keys`, :mod:`mavio.framing`,
+:mod:`mavio.signing`, :mod:`mavio.geo`.
 """
