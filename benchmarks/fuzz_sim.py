@@ -44,9 +44,9 @@ def socket_run(n_inputs: int, port0: int = 35900, seed: int = 5) -> dict:
     """Hostile datagrams over UDP to a threaded server; it must still answer afterwards."""
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
+    from scenario.world import default_world
     from sim.autopilot import ArduCopter
     from sim.server import SimError, SimServer
-    from sim.world import default_world
 
     for port in range(port0, port0 + 90, 3):
         srv = SimServer(default_world(1), base_port=port, speedup=5.0, quiet=True, ready_delay_s=0.5)

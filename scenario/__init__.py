@@ -2,10 +2,11 @@
 
 - ``model``  the frozen dataclasses (one per section of a scenario file), ``ConfigError``
 - ``load``   YAML -> model, every problem naming the file, the key and what is wrong
-- ``adapt``  the only Scenario-to-arrays adapter: control spec, check spec, scripted human input
+- ``world``  the vehicle world the simulator flies in (origin, homes, true obstacles, fault timeline)
+- ``adapt``  the only Scenario-to-arrays adapter: control spec, check spec, vehicle world, human input
 
-Below ``sim`` and ``gcs``. May import: ``control`` (whose specs it builds), the standard library,
-numpy, yaml. Never imports ``sim``, ``gcs``, ``rundir`` or ``formation``.
+Below ``sim`` and ``gcs``. May import: ``control`` (whose specs it builds), ``mavio`` (the geodetic
+origin), the standard library, numpy, yaml. Never imports ``sim``, ``gcs``, ``rundir`` or ``formation``.
 """
 
 from scenario.adapt import (

@@ -5,6 +5,7 @@
 - :func:`check_spec` / :func:`check_scenario`: what ``formation check`` judges
   (:class:`control.checks.CheckSpec`, the scenario's own bounds);
 - :func:`require_flyable`: the same verdict for the commands that fly (:class:`ScenarioRefused`);
+- :func:`world_from_scenario`: the vehicle world the simulator flies in (:class:`scenario.world.World`);
 - :func:`human_velocity_at`: the scripted human input u(t).
 """
 
@@ -17,6 +18,7 @@ from control.law import ControlSpec, FormationController
 from control.navigation import SphereWorld
 from control.ppc import Bounds, distance_uncertainty
 from scenario.model import ConfigError, Scenario
+from scenario.world import World
 
 
 def sphere_world(scenario: Scenario) -> SphereWorld:
@@ -120,3 +122,14 @@ def require_flyable(scenario: Scenario) -> None:
     failed = [f for f in check_scenario(scenario) if not f.ok]
     if failed:
         raise ScenarioRefused(scenario.path, failed)
+
+
+def world_from_scenario(scenario: Scenario) -> World:
+    """The vehicle world of a scenario, with its scripted fault timeline (``scenario.faults``) for the
+    simulator to apply."""
+    o = scenario.origin
+    ws = scenario.workspace
+    ground = np.asarray(scenario.ground_positions(), dtype=float)
+    obstacles, radii = obstacle_arrays(scenario)
+    return World(float(o.latitude_deg), float(o.longitude_deg), float(o.altitude_m), ground, obstacles,
+                 radii, float(ws.floor_z_m), tuple(scenario.faults))

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from mavio.geo import GeoOrigin
+
 
 class ConfigError(ValueError):
     """A scenario file that cannot be read or does not match the schema."""
@@ -24,13 +26,9 @@ class ConfigError(ValueError):
         super().__init__(where + problem)
 
 
-@dataclass(frozen=True)
-class Origin:
-    """Geodetic origin of the mission ENU frame (WGS-84)."""
-
-    latitude_deg: float
-    longitude_deg: float
-    altitude_m: float  # AMSL of mission z = 0
+#: Geodetic origin of the mission ENU frame (WGS-84 degrees; altitude_m AMSL of mission z = 0): the same
+#: type the simulator and the ground station project with.
+Origin = GeoOrigin
 
 
 @dataclass(frozen=True)

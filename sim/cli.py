@@ -1,7 +1,7 @@
 """``formation sim``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM.
 
 The only place in ``sim/`` that reads a scenario config (``--world``): it is loaded with
-:func:`scenario.load_scenario` and turned into a :class:`sim.world.World` here, with its
+:func:`scenario.load_scenario` and turned into a :class:`scenario.world.World` here, with its
 ``faults:`` timeline (applied at their simulated times, see :mod:`sim.faults`).
 
 Link impairments (``--loss``, ``--burst-loss``, ``--burst-every``, ``--delay-ms``, ``--jitter-ms``,
@@ -93,11 +93,12 @@ def _fail(msg: str) -> int:
 
 def build_server(args: argparse.Namespace) -> Any:
     """The SimServer the arguments describe (raises ValueError with a readable message)."""
+    from scenario.adapt import world_from_scenario
+    from scenario.world import World, default_world
     from sim.autopilot import TelemetryNoise
     from sim.estimator import DEFAULT_POSITION_NOISE
     from sim.params import load_vehicle_params
     from sim.server import SimServer
-    from sim.world import World, default_world, world_from_scenario
 
     count = args.count
     if count is not None and not 1 <= count <= 254:

@@ -438,9 +438,9 @@ def run_campaign(autopilot: str, n_inputs: int, seed: int = 0, key: bytes | None
     """
     import time
 
+    from scenario.world import default_world
     from sim.autopilot import AUTOPILOTS
     from sim.server import SimServer
-    from sim.world import default_world
 
     cls, make_params = AUTOPILOTS[autopilot]
     srv = SimServer(default_world(1), autopilot=autopilot, quiet=True, ready_delay_s=1.0, signing_key=key,

@@ -67,12 +67,12 @@ from mavio.geo import ned_to_enu
 from mavio.keys import KEY_LEN, fingerprint
 from mavio.signing import REJECT_REASONS, signing_timestamp
 from mavio.urls import parse_url
+from scenario.world import World
 from sim.autopilot import AUTOPILOTS, Autopilot, TelemetryNoise, VehicleState
 from sim.faults import FaultRunner, scripted_faults
 from sim.fleet import Fleet
 from sim.impair import Impairment, ImpairmentSpec, link_pair
 from sim.params import VehicleParams, load_vehicle_params
-from sim.world import World
 
 MAX_DATAGRAM = 1200  # bytes; keeps --out datagrams under a typical path MTU
 MAX_LAG_WALL_S = 1.0

@@ -17,8 +17,8 @@ from gcs.loop import Pacer
 from gcs.mission import Escort, Mission
 from gcs.telemetry import FleetTable
 from gcs.vehicle import VehicleClock
+from scenario.world import default_world
 from sim.server import SimServer
-from sim.world import default_world
 
 PORT = 36650
 

@@ -11,11 +11,11 @@ import os
 
 import pytest
 
+from scenario.world import default_world
 from sim.autopilot import ArduCopter, px4
 from sim.autopilot import ardupilot as apm
 from sim.autopilot.base import Setpoint
 from sim.server import SimError, SimServer
-from sim.world import default_world
 
 _port = [24500 + (os.getpid() % 40) * 10]
 

@@ -17,6 +17,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
+from scenario.world import default_world  # noqa: E402
 from sim import cli  # noqa: E402
 from sim.autopilot import TelemetryNoise, VehicleState  # noqa: E402
 from sim.estimator import (  # noqa: E402
@@ -29,7 +30,6 @@ from sim.estimator import (  # noqa: E402
     position_noise_level,
 )
 from sim.server import SimServer  # noqa: E402
-from sim.world import default_world  # noqa: E402
 
 TELEMETRY_DT_S = 0.05  # LOCAL_POSITION_NED's default 20 Hz
 RUN_S = 2000.0

@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
+from scenario.adapt import world_from_scenario
 from scenario.model import Fault
+from scenario.world import default_world
 from sim.fuzzing import OfflineGCS, take_off_for_fuzz
 from sim.server import SimError, SimServer
-from sim.world import default_world, world_from_scenario
 
 
 def _server(faults, count: int = 1, autopilot: str = "ardupilot") -> tuple[SimServer, OfflineGCS]:

@@ -17,10 +17,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
+from scenario.world import default_world
 from sim import fuzzing as fz
 from sim.autopilot import AUTOPILOTS
 from sim.server import SimError, SimServer
-from sim.world import default_world
 
 FUZZ_SETTINGS = settings(max_examples=300, deadline=None, database=None, derandomize=True,
                          suppress_health_check=list(HealthCheck))

@@ -14,11 +14,11 @@ import time
 import numpy as np
 import pytest
 
+from scenario.world import default_world
 from sim import cli
 from sim.impair import REORDER_MAX_HOLD_S, Impairment, ImpairmentSpec, OutageChain, link_pair, spec_from_args
 from sim.netem import NetemRelay, parse_endpoint
 from sim.server import SimError, SimServer
-from sim.world import default_world
 
 
 def _feed(imp: Impairment, n: int, dt: float = 0.01) -> list[tuple[float, int]]:

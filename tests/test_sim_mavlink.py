@@ -24,10 +24,11 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from mavio.geo import enu_to_geodetic, geodetic_to_enu  # noqa: E402
+from scenario.adapt import world_from_scenario
+from scenario.world import World, default_world  # noqa: E402
 from sim import cli  # noqa: E402
 from sim.autopilot import TelemetryNoise, VehicleState  # noqa: E402
 from sim.server import SimError, SimServer  # noqa: E402
-from sim.world import World, default_world, world_from_scenario  # noqa: E402
 
 ml = mavutil.mavlink
 WALL_TIMEOUT_S = 20.0

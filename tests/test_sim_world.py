@@ -11,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavio.geo import ENU_TO_NED, GeoOrigin, enu_to_geodetic, enu_to_ned, geodetic_to_enu, ned_to_enu
+from scenario.adapt import world_from_scenario
+from scenario.world import World, default_world
 from sim.params_mav import ParamError, ardupilot_params, px4_params
-from sim.world import World, default_world, world_from_scenario
 
 
 def test_enu_ned_swap_axes_and_flip_z():

@@ -1,4 +1,7 @@
-"""The simulated world: geodetic origin, where each vehicle stands, true obstacles.
+"""The vehicle world the simulator flies in: geodetic origin, where each vehicle stands, true obstacles.
+
+Built from a scenario by :func:`scenario.adapt.world_from_scenario`, or :func:`default_world` when the
+simulator runs without one.
 
 Frames (all metres, right-handed; conversions and the geodetic projection: :mod:`mavio.geo`):
 
@@ -16,14 +19,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mavio.geo import GeoOrigin, enu_to_ned
-
-if TYPE_CHECKING:
-    from scenario import Scenario
+from scenario.model import Fault
 
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)  # lat deg, lon deg, alt m AMSL (PX4 SITL's Zurich field)
 DEFAULT_SPACING_M = 2.0
@@ -40,7 +40,7 @@ class World:
     obstacles_enu_m: np.ndarray  # (M, 3) true obstacle centres
     obstacle_radii_m: np.ndarray  # (M,)
     floor_z_m: float  # ground height in the mission frame
-    faults: tuple = ()  # scripted faults (scenario.model.Fault), applied by sim.server
+    faults: tuple[Fault, ...] = ()  # scripted faults, applied by sim.server
 
     def __post_init__(self) -> None:
         g = np.asarray(self.ground_enu_m, dtype=float)
@@ -96,15 +96,3 @@ def default_world(count: int) -> World:
     ground[:, 0] = DEFAULT_SPACING_M * np.arange(count)
     lat, lon, alt = DEFAULT_ORIGIN
     return World(lat, lon, alt, ground, np.zeros((0, 3)), np.zeros(0), 0.0)
-
-
-def world_from_scenario(scenario: Scenario) -> World:
-    """The world of a scenario config (:class:`scenario.Scenario`), with its
-    scripted fault timeline (``scenario.faults``) for :class:`sim.server.SimServer` to apply."""
-    o = scenario.origin
-    ws = scenario.workspace
-    ground = np.asarray(scenario.ground_positions(), dtype=float)
-    obstacles = np.array([ob.center_m for ob in ws.obstacles], dtype=float).reshape(-1, 3)
-    radii = np.array([ob.radius_m for ob in ws.obstacles], dtype=float)
-    return World(float(o.latitude_deg), float(o.longitude_deg), float(o.altitude_m), ground, obstacles,
-                 radii, float(ws.floor_z_m), tuple(getattr(scenario, "faults", ()) or ()))
