@@ -14,5 +14,6 @@
 - ``rundir``     run directory files and the live status line
 - ``cli``        ``formation gcs`` arguments and exit codes
 
-Never imports ``sim``: vehicles are reached only through MAVLink bytes.
+May import: ``control`` (the law), ``scenario``, ``mavio``, ``rundir``, the standard library, numpy,
+numba, pymavlink. Never imports ``sim`` (vehicles are reached only through MAVLink bytes) or ``formation``.
 """

@@ -1,0 +1,103 @@
+"""The package graph is a test: every import in every module (top-level, function-local and under
+TYPE_CHECKING alike) points down the layers of the README's architecture section.
+
+    formation (app: CLI, demo, simulate, report, bench, joystick)      nothing imports it
+        |            \\
+       gcs           sim            never each other: they meet only in MAVLink bytes
+        |  \\        /  |
+        | scenario    |
+        |  /   \\      |
+     control  mavio  rundir         control, mavio, rundir import nothing of ours
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+OURS = ("control", "scenario", "mavio", "rundir", "sim", "gcs", "formation")
+#: what each package may import (besides itself, the standard library and third-party packages)
+ALLOWED: dict[str, set[str]] = {
+    "control": set(),
+    "mavio": set(),
+    "rundir": set(),
+    "scenario": {"control", "mavio"},
+    "sim": {"scenario", "mavio", "rundir"},
+    "gcs": {"control", "scenario", "mavio", "rundir"},
+    "formation": {"control", "scenario", "mavio", "rundir", "sim", "gcs"},
+}
+
+
+def imported_packages(source: str, filename: str = "<string>") -> list[tuple[int, str]]:
+    """(line, top-level package of ours) for every import statement in ``source``, wherever it is."""
+    out = []
+    for node in ast.walk(ast.parse(source, filename)):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: stays inside its own package
+                continue
+            names = [node.module or ""]
+        elif (isinstance(node, ast.Call) and isinstance(node.func, (ast.Name, ast.Attribute))
+              and getattr(node.func, "id", getattr(node.func, "attr", "")) in ("import_module", "__import__")
+              and node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            names = [node.args[0].value]  # importlib.import_module("gcs.x") counts too
+        else:
+            continue
+        out += [(node.lineno, n.split(".")[0]) for n in names if n.split(".")[0] in OURS]
+    return out
+
+
+def violations(package: str, files: list[Path]) -> list[str]:
+    allowed = ALLOWED[package] | {package}
+    bad = []
+    for f in files:
+        for line, pkg in imported_packages(f.read_text(encoding="utf-8"), str(f)):
+            if pkg not in allowed:
+                bad.append(f"{f.relative_to(ROOT)}:{line}: {package} imports {pkg}")
+    return bad
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_every_import_points_down_the_layers(package: str) -> None:
+    files = sorted((ROOT / package).rglob("*.py"))
+    assert files, f"{package}/ has no modules"
+    assert violations(package, files) == []
+
+
+def test_every_package_of_ours_is_in_the_graph() -> None:
+    found = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests", "benchmarks"}
+    assert found == set(ALLOWED)
+
+
+def test_every_package_docstring_says_what_it_may_import() -> None:
+    for package in ALLOWED:
+        doc = ast.get_docstring(ast.parse((ROOT / package / "__init__.py").read_text(encoding="utf-8"))) or ""
+        assert "may import" in doc.lower(), f"{package}/__init__.py: the docstring must say what it may import"
+
+
+def test_the_checker_fails_on_an_upward_import(tmp_path: Path) -> None:
+    """A test of the test: a gcs module importing the app layer (function-local, as the old upward
+    imports were), a sim module importing gcs under TYPE_CHECKING, and control importing scenario by
+    importlib are each caught; a relative import inside a package is not."""
+    (tmp_path / "gcs").mkdir()
+    bad_gcs = tmp_path / "gcs" / "bad.py"
+    bad_gcs.write_text("def f():\n    from formation.metrics import summarize\n    return summarize\n")
+    bad_sim = tmp_path / "sim.py"
+    bad_sim.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import gcs.links\n")
+    bad_control = tmp_path / "control.py"
+    bad_control.write_text("import importlib\nm = importlib.import_module('scenario.model')\n")
+    fine = tmp_path / "fine.py"
+    fine.write_text("from . import sibling\nimport numpy\nfrom scenario import load_scenario\n")
+    old_root = globals()["ROOT"]
+    try:
+        globals()["ROOT"] = tmp_path
+        assert violations("gcs", [bad_gcs]) == ["gcs/bad.py:2: gcs imports formation"]
+        assert violations("sim", [bad_sim]) == ["sim.py:3: sim imports gcs"]
+        assert violations("control", [bad_control]) == ["control.py:2: control imports scenario"]
+        assert violations("gcs", [fine]) == []
+    finally:
+        globals()["ROOT"] = old_root
