@@ -122,6 +122,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation gcs: the same vehicle link is given twice: {urls}", file=sys.stderr)
         return ExitCode.USAGE
     try:
+        from gcs.telemetry import warm_up
+
+        warm_up()  # before the event loop: loading the kernels inside it would stall the links
         return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.out, args.gcs_sysid,
                                tuple(args.allow_sender or (255,)), args.discover_timeout, key=key,
                                joystick_expose=args.joystick_expose, lockstep=args.lockstep,

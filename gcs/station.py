@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs import telemetry
 from gcs.commands import Commander
 from gcs.forward import Forwarder
 from gcs.human import HumanInput
@@ -39,6 +40,7 @@ class GroundStation:
                  human: HumanInput | None = None, commander: Commander | None = None,
                  tlog: Any | None = None, event: Callable[[str], None] | None = None,
                  key: bytes | None = None) -> None:
+        telemetry.warm_up()  # the receive and send kernels, now: never on the first datagram inside the loop
         self.system_ids = tuple(system_ids)
         self.plane = plane
         self.gcs_sysid = gcs_sysid

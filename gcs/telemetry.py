@@ -669,7 +669,11 @@ _warm = False
 
 def warm_up() -> None:
     """Load (or, the first time on a machine, compile: about 15 s, then cached on disk) every kernel with the
-    argument types the ground station passes, so that no flight stalls on it later. Once a process."""
+    argument types the ground station passes, so that no flight stalls on it later. Once a process.
+
+    Call it before the event loop runs (``formation gcs`` does, and :class:`gcs.station.GroundStation`
+    does on construction): inside a loop, loading the kernels (about 0.4 s) would stall every link and,
+    at a simulator speed-up K, cost K times as much vehicle time. Importing this module compiles nothing."""
     global _warm
     if _warm:
         return
@@ -695,8 +699,3 @@ def values_array(values: Any) -> np.ndarray:
     except (TypeError, OverflowError) as exc:
         raise ValueError(str(exc)) from exc
 
-
-# At import, never inside a running event loop: loading the kernels takes about 0.4 s (15 s to compile them
-# the first time on a machine), which in a loop would stall every link and, at a simulator speed-up K,
-# cost K times as much vehicle time.
-warm_up()

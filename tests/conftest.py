@@ -43,8 +43,7 @@ def _background_key(item: pytest.Item) -> str:
 def _compiled_kernels() -> None:
     """The ground station's numba kernels, compiled (or loaded from the on-disk cache) once, before any
     test or background run starts ground stations of its own in parallel: on a fresh checkout that
-    takes about 15 s, which several processes compiling at once would multiply. (Importing
-    gcs.telemetry does it; this says so where the order matters.)"""
+    takes about 15 s, which several processes compiling at once would multiply."""
     from gcs.telemetry import warm_up
 
     warm_up()

@@ -101,3 +101,24 @@ def test_the_checker_fails_on_an_upward_import(tmp_path: Path) -> None:
         assert violations("gcs", [fine]) == []
     finally:
         globals()["ROOT"] = old_root
+
+
+def test_importing_the_ground_station_compiles_no_kernel() -> None:
+    """Kernels load at an explicit warm-up (gcs.telemetry.warm_up, called by GroundStation and the CLI),
+    never as a side effect of an import: a fresh interpreter imports every gcs module with no kernel
+    compiled, then warm_up compiles (or loads) them."""
+    import subprocess
+    import sys
+
+    code = ("import importlib, pkgutil, gcs\n"
+            "for m in pkgutil.iter_modules(gcs.__path__): importlib.import_module('gcs.' + m.name)\n"
+            "from gcs import telemetry\n"
+            "ks = [v for v in vars(telemetry).values() if hasattr(v, 'signatures') and hasattr(v, 'py_func')]\n"
+            "assert ks, 'no numba kernels found'\n"
+            "print(sum(len(k.signatures) for k in ks), end=' ')\n"
+            "telemetry.warm_up()\n"
+            "print(sum(len(k.signatures) for k in ks))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    before, after = (int(x) for x in out.stdout.split())
+    assert before == 0 and after > 0
