@@ -384,7 +384,7 @@ def _check_obstacle_wall(sp: CheckSpec) -> Finding:
     bad = np.flatnonzero(margin <= 0)
     if len(bad):
         listed = ", ".join(f"{_obs(k)} at {_xyz(sp.obs_centers[k])} reaches {reach[k]:.3f} m >= {limit:.3f} m "
-                           f"(by {-margin[k]:.3f} m)" for k in bad)
+                           f"(by {-margin[k]:.3f} m)" for k in bad.tolist())
         return Finding("obstacle_wall", "fail",
                        f"inflated obstacle crosses the shrunk wall (||p_m - p_w|| + r_m + r_c < r_w - r_c "
                        f"= {limit:.3f} m needed; the sphere world is not valid): {listed}", values)
@@ -405,7 +405,7 @@ def _check_obstacle_floor(sp: CheckSpec) -> Finding:
         return Finding("obstacle_floor", "pass", "no obstacles", values)
     bad = np.flatnonzero(margin <= 0)
     if len(bad):
-        listed = ", ".join(f"{_obs(k)} bottom z = {bottom[k]:.3f} m (by {-margin[k]:.3f} m)" for k in bad)
+        listed = ", ".join(f"{_obs(k)} bottom z = {bottom[k]:.3f} m (by {-margin[k]:.3f} m)" for k in bad.tolist())
         return Finding("obstacle_floor", "fail",
                        f"inflated obstacle touches the raised floor (p_m.z - r_m - r_c > floor_z + r_c = "
                        f"{limit:.3f} m needed): {listed}", values)
@@ -429,7 +429,7 @@ def _check_free_space(sp: CheckSpec) -> Finding:
     rows = []
     for label, p in points:
         c = _clearances(sp, p)
-        worst = min(c, key=c.get)
+        worst = min(c, key=lambda name: c[name])
         rows.append((label, p, c, worst))
     values = {"points": [{"point": label, "position_m": list(p), "clearance_m": c} for label, p, c, _ in rows]}
     bad = [r for r in rows if r[2][r[3]] <= 0]

@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scenario.model import Safety, Workspace
+
 
 class Level(enum.IntEnum):
     OK = 0
@@ -65,7 +67,7 @@ LATE_POSITION_S = 0.25  # a position this old (vehicle seconds) is named in ever
 
 
 class Supervisor:
-    def __init__(self, safety: object, workspace: object) -> None:
+    def __init__(self, safety: Safety, workspace: Workspace) -> None:
         self.safety = safety
         self.workspace = workspace
         self._warned: set[str] = set()
@@ -109,11 +111,11 @@ class Supervisor:
         ws = self.workspace
         r = np.linalg.norm(p - np.asarray(ws.center_m), axis=1)
         limit = ws.radius_m - s.geofence_margin_m
-        for i in np.nonzero(r > limit)[0]:
+        for i in np.nonzero(r > limit)[0].tolist():
             d.raise_to(Level.HOLD, f"geofence: vehicle {health[i].sysid} is {r[i]:.1f} m from the workspace "
                                    f"centre (> {limit:g})")
         floor = ws.floor_z_m + s.geofence_margin_m
-        for i in np.nonzero(p[:, 2] < floor)[0]:
+        for i in np.nonzero(p[:, 2] < floor)[0].tolist():
             d.raise_to(Level.HOLD, f"geofence: vehicle {health[i].sysid} at z = {p[i, 2]:.2f} m below the floor "
                                    f"{floor:g}")
         if max_bound_ratio is not None:

@@ -79,7 +79,7 @@ def frame_length_v2(payload_len: int, incompat_flags: int) -> int:
     return HEADER_LEN_V2 + payload_len + CHECKSUM_LEN + (SIGNATURE_LEN if incompat_flags & IFLAG_SIGNED else 0)
 
 
-def signature(key: bytes, signed_part: bytes) -> bytes:
+def signature(key: bytes, signed_part: bytes | bytearray) -> bytes:
     """The 6-byte signature over a frame up to and including its timestamp (``msgbuf[:-6]``)."""
     return hashlib.sha256(bytes(key) + bytes(signed_part)).digest()[:6]
 
@@ -90,11 +90,11 @@ def signature_block(frame: bytes, key: bytes, link_id: int, timestamp_10us: int)
     return head + signature(key, bytes(frame) + head)
 
 
-def signature_timestamp(msgbuf: bytes) -> int:
+def signature_timestamp(msgbuf: bytes | bytearray) -> int:
     """The timestamp (10 us units since 2015) of a signed frame."""
     return int.from_bytes(msgbuf[-12:-6], "little")
 
 
-def signature_link_id(msgbuf: bytes) -> int:
+def signature_link_id(msgbuf: bytes | bytearray) -> int:
     """The link id of a signed frame."""
     return msgbuf[-13]

@@ -105,7 +105,16 @@ class _Reader:
             raise self.fail(f"{where}.{key}", f"must be true or false, got {v!r}")
         return v
 
-    def vector(self, v: Any, full: str, length: int = 3) -> tuple[float, ...]:
+    def vector(self, v: Any, full: str) -> tuple[float, float, float]:
+        """An [x, y, z] point or vector."""
+        x, y, z = self.numbers(v, full, 3)
+        return x, y, z
+
+    def pair(self, v: Any, full: str) -> tuple[float, float]:
+        a, b = self.numbers(v, full, 2)
+        return a, b
+
+    def numbers(self, v: Any, full: str, length: int) -> tuple[float, ...]:
         if not isinstance(v, (list, tuple)) or len(v) != length:
             raise self.fail(full, f"must be a list of {length} numbers, got {v!r}")
         out = []
@@ -115,7 +124,7 @@ class _Reader:
             out.append(float(x))
         return tuple(out)
 
-    def vectors(self, v: Any, full: str, count: int | None = None) -> tuple[tuple[float, ...], ...]:
+    def vectors(self, v: Any, full: str, count: int | None = None) -> tuple[tuple[float, float, float], ...]:
         if not isinstance(v, (list, tuple)) or (count is not None and len(v) != count):
             n = f"{count} " if count is not None else ""
             raise self.fail(full, f"must be a list of {n}[x, y, z] points")
@@ -229,7 +238,7 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
 
     h = r.section(top.get("human"), "human",
                   {"max_speed_m_s", "frame", "timeout_s", "deadband", "clearance_band_m", "profile"}, set())
-    band = r.vector(h.get("clearance_band_m", [0.5, 2.5]), "human.clearance_band_m", 2)
+    band = r.pair(h.get("clearance_band_m", [0.5, 2.5]), "human.clearance_band_m")
     if not 0 <= band[0] < band[1]:
         raise r.fail("human.clearance_band_m", f"must be [low, high] with 0 <= low < high, got {list(band)}")
     profile = []
