@@ -20,6 +20,7 @@ from scenario.model import (
     ConfigError,
     Edge,
     Fault,
+    FaultError,
     FormationSpec,
     GroundControl,
     Human,
@@ -365,33 +366,18 @@ def _parse_faults(r: _Reader, raw: Any, count: int) -> tuple[Fault, ...]:
         if vehicle is not None and (isinstance(vehicle, bool) or not isinstance(vehicle, int)
                                     or not 0 <= vehicle < count):
             raise r.fail(f"{where}.vehicle", f"must be a vehicle index 0..{count - 1}, got {vehicle!r}")
-        if vehicle is None and kind != "gust":
-            raise r.fail(f"{where}.vehicle", f"is required for a {kind} fault")
-        duration = item.get("duration_s")
-        if duration is not None:
-            duration = r.number(item, "duration_s", where, positive=True)
-        fault = Fault(t_s=r.number(item, "t_s", where, nonneg=True), kind=kind, vehicle=vehicle, duration_s=duration)
-        if kind == "motor":
-            motor = r.integer(item, "motor", where, minimum=0)
-            if motor > 3:
-                raise r.fail(f"{where}.motor", f"must be a rotor index 0..3, got {motor}")
-            factor = r.number(item, "thrust_factor", where, default=0.0, nonneg=True)
-            if factor > 1:
-                raise r.fail(f"{where}.thrust_factor", f"must be within 0..1, got {factor}")
-            fault = Fault(fault.t_s, kind, vehicle, duration, motor=motor, thrust_factor=factor)
-        elif kind == "mode":
-            mode = item.get("mode")
-            if not isinstance(mode, str) or not mode:
-                raise r.fail(f"{where}.mode", "must be a mode name such as LOITER")
-            fault = Fault(fault.t_s, kind, vehicle, duration, mode=mode.upper())
-        elif kind == "gust":
-            if "velocity_m_s" not in item:
-                raise r.fail(f"{where}.velocity_m_s", "is required for a gust")
-            if duration is None:
-                raise r.fail(f"{where}.duration_s", "is required for a gust")
-            fault = Fault(fault.t_s, kind, vehicle, duration, velocity_m_s=r.vector(item["velocity_m_s"],
-                                                                                    f"{where}.velocity_m_s"))
-        out.append(fault)
+        try:
+            out.append(Fault(
+                t_s=r.number(item, "t_s", where, nonneg=True), kind=kind, vehicle=vehicle,
+                duration_s=r.number(item, "duration_s", where, positive=True) if "duration_s" in item else None,
+                motor=r.integer(item, "motor", where, minimum=0) if kind == "motor" else None,
+                thrust_factor=(r.number(item, "thrust_factor", where, default=0.0, nonneg=True)
+                               if kind == "motor" else None),
+                mode=item.get("mode") if kind == "mode" else None,
+                velocity_m_s=(r.vector(item["velocity_m_s"], f"{where}.velocity_m_s")
+                              if kind == "gust" and "velocity_m_s" in item else None)))
+        except FaultError as exc:  # the model's own rule, named by the key it came from
+            raise r.fail(f"{where}.{exc.field}", exc.problem) from None
     return tuple(sorted(out, key=lambda f: f.t_s))
 
 

@@ -6,6 +6,7 @@ y north, z up) around ``origin``. Built only by :mod:`scenario.load` (the YAML e
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -160,8 +161,11 @@ class Fault:
 
     kinds: ``silent`` (vehicle stops sending and receiving MAVLink for ``duration_s``, or for good when
     None), ``motor`` (rotor ``motor`` drops to ``thrust_factor``), ``mode`` (switched to ``mode``, a mode
-    name of the simulated autopilot, as a pilot taking over would), ``gust`` (wind ``velocity_m_s`` NED... no:
-    mission ENU, for ``duration_s``, on ``vehicle`` or on every vehicle when None).
+    name of the simulated autopilot, as a pilot taking over would), ``gust`` (wind ``velocity_m_s``, mission
+    ENU, for ``duration_s``, on ``vehicle`` or on every vehicle when None).
+
+    Checked on construction (:class:`FaultError`), whoever builds it: the scenario loader or a program.
+    The vehicle index is checked against the fleet by whoever knows its size.
     """
 
     t_s: float
@@ -172,6 +176,53 @@ class Fault:
     thrust_factor: float | None = None
     mode: str | None = None
     velocity_m_s: tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        def bad(field: str, problem: str) -> FaultError:
+            return FaultError(self.t_s, field, problem)
+
+        if self.kind not in FAULT_KINDS:
+            raise bad("kind", f"must be one of {', '.join(FAULT_KINDS)}, got {self.kind!r}")
+        if not _finite(self.t_s) or self.t_s < 0:
+            raise bad("t_s", f"must be a finite number >= 0, got {self.t_s!r}")
+        if self.vehicle is None and self.kind != "gust":
+            raise bad("vehicle", f"is required for a {self.kind} fault")
+        if self.vehicle is not None and (isinstance(self.vehicle, bool) or not isinstance(self.vehicle, int)
+                                         or self.vehicle < 0):
+            raise bad("vehicle", f"must be a vehicle index, got {self.vehicle!r}")
+        if self.duration_s is not None and (not _finite(self.duration_s) or self.duration_s <= 0):
+            raise bad("duration_s", f"must be > 0, got {self.duration_s!r}")
+        if self.kind == "motor":
+            if isinstance(self.motor, bool) or not isinstance(self.motor, int) or not 0 <= self.motor <= 3:
+                raise bad("motor", f"must be a rotor index 0..3, got {self.motor!r}")
+            if self.thrust_factor is None:
+                object.__setattr__(self, "thrust_factor", 0.0)
+            elif not _finite(self.thrust_factor) or not 0.0 <= self.thrust_factor <= 1.0:
+                raise bad("thrust_factor", f"must be within 0..1, got {self.thrust_factor!r}")
+        elif self.kind == "mode":
+            if not isinstance(self.mode, str) or not self.mode:
+                raise bad("mode", "must be a mode name such as LOITER")
+            object.__setattr__(self, "mode", self.mode.upper())
+        elif self.kind == "gust":
+            v = self.velocity_m_s
+            if v is None or len(v) != 3 or not all(_finite(x) for x in v):
+                raise bad("velocity_m_s", "is required for a gust: 3 finite numbers, mission ENU m/s")
+            object.__setattr__(self, "velocity_m_s", tuple(float(x) for x in v))
+            if self.duration_s is None:
+                raise bad("duration_s", "is required for a gust")
+
+
+class FaultError(ValueError):
+    """A fault that cannot be applied: ``field`` names what is wrong."""
+
+    def __init__(self, t_s: float, field: str, problem: str) -> None:
+        self.field = field
+        self.problem = problem
+        super().__init__(f"fault at t = {t_s} s: {field} {problem}")
+
+
+def _finite(x: object) -> bool:
+    return not isinstance(x, bool) and isinstance(x, int | float) and math.isfinite(x)
 
 
 @dataclass(frozen=True)

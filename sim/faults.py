@@ -1,6 +1,6 @@
 """Scripted faults applied by the simulator at their simulated time (``faults:`` in a scenario).
 
-Each fault is read by duck typing from :class:`scenario.model.Fault` (``t_s``, ``kind``,
+Each fault is a :class:`scenario.model.Fault` (``t_s``, ``kind``,
 ``vehicle``, ``duration_s``, ``motor``, ``thrust_factor``, ``mode``, ``velocity_m_s``); ``t_s`` is
 simulated seconds since the simulator started. Kinds:
 
@@ -23,95 +23,37 @@ Every start (and the end of a timed silent / motor / gust fault) is an event: ki
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-FAULT_KINDS = ("silent", "motor", "mode", "gust")
+from scenario.model import Fault
 
 
-@dataclass(frozen=True)
-class ScriptedFault:
-    """One fault, validated (see the module docstring)."""
-
-    t_s: float
-    kind: str
-    vehicle: int | None
-    duration_s: float | None = None
-    motor: int | None = None
-    thrust_factor: float | None = None
-    mode: str | None = None
-    velocity_enu_m_s: tuple[float, float, float] | None = None
-
-    def detail(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"fault": self.kind, "t_s": self.t_s}
-        if self.duration_s is not None:
-            d["duration_s"] = self.duration_s
-        if self.kind == "motor":
-            d["motor"], d["thrust_factor"] = self.motor, self.thrust_factor
-        elif self.kind == "mode":
-            d["mode"] = self.mode
-        elif self.kind == "gust":
-            d["velocity_enu_m_s"] = list(self.velocity_enu_m_s or ())
-        return d
+def fault_detail(f: Fault) -> dict[str, Any]:
+    """The fault as the detail of its truth-log event."""
+    d: dict[str, Any] = {"fault": f.kind, "t_s": f.t_s}
+    if f.duration_s is not None:
+        d["duration_s"] = f.duration_s
+    if f.kind == "motor":
+        d["motor"], d["thrust_factor"] = f.motor, f.thrust_factor
+    elif f.kind == "mode":
+        d["mode"] = f.mode
+    elif f.kind == "gust":
+        d["velocity_enu_m_s"] = list(f.velocity_m_s or ())
+    return d
 
 
-def _num(v: Any, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ValueError(f"{what} must be a finite number, got {v!r}")
-    return float(v)
-
-
-def scripted_faults(items: Sequence[Any], count: int) -> tuple[ScriptedFault, ...]:
-    """Validate duck-typed faults against ``count`` vehicles; sorted by time (stable)."""
-    out = []
+def scripted_faults(items: Sequence[Fault], count: int) -> tuple[Fault, ...]:
+    """The faults (each checked on construction, :class:`scenario.model.Fault`) for ``count`` vehicles,
+    sorted by time (stable)."""
     for k, f in enumerate(items):
-        where = f"fault {k}"
-        kind = getattr(f, "kind", None)
-        if kind not in FAULT_KINDS:
-            raise ValueError(f"{where}: kind must be one of {', '.join(FAULT_KINDS)}, got {kind!r}")
-        t = _num(getattr(f, "t_s", None), f"{where}: t_s")
-        if t < 0:
-            raise ValueError(f"{where}: t_s must be >= 0, got {t}")
-        vehicle = getattr(f, "vehicle", None)
-        if vehicle is not None and (isinstance(vehicle, bool) or not isinstance(vehicle, int | np.integer)
-                                    or not 0 <= int(vehicle) < count):
-            raise ValueError(f"{where}: vehicle must be an index 0..{count - 1}, got {vehicle!r}")
-        if vehicle is None and kind != "gust":
-            raise ValueError(f"{where}: a {kind} fault needs a vehicle")
-        vehicle = None if vehicle is None else int(vehicle)
-        dur = getattr(f, "duration_s", None)
-        if dur is not None:
-            dur = _num(dur, f"{where}: duration_s")
-            if dur <= 0:
-                raise ValueError(f"{where}: duration_s must be > 0, got {dur}")
-        motor = factor = mode = vel = None
-        if kind == "motor":
-            motor = getattr(f, "motor", None)
-            if isinstance(motor, bool) or not isinstance(motor, int | np.integer) or not 0 <= motor <= 3:
-                raise ValueError(f"{where}: motor must be a rotor index 0..3, got {motor!r}")
-            motor = int(motor)
-            factor = getattr(f, "thrust_factor", None)
-            factor = 0.0 if factor is None else _num(factor, f"{where}: thrust_factor")
-            if not 0.0 <= factor <= 1.0:
-                raise ValueError(f"{where}: thrust_factor must be within 0..1, got {factor}")
-        elif kind == "mode":
-            mode = getattr(f, "mode", None)
-            if not isinstance(mode, str) or not mode:
-                raise ValueError(f"{where}: mode must be a mode name, got {mode!r}")
-            mode = mode.upper()
-        elif kind == "gust":
-            raw = getattr(f, "velocity_m_s", None)
-            if raw is None or len(raw) != 3:
-                raise ValueError(f"{where}: a gust needs velocity_m_s (3 numbers, mission ENU)")
-            vel = tuple(_num(v, f"{where}: velocity_m_s") for v in raw)
-            if dur is None:
-                raise ValueError(f"{where}: a gust needs duration_s")
-        out.append(ScriptedFault(t, kind, vehicle, dur, motor, factor, mode, vel))  # type: ignore[arg-type]
-    return tuple(sorted(out, key=lambda f: f.t_s))
+        if not isinstance(f, Fault):
+            raise ValueError(f"fault {k}: must be a scenario.model.Fault, got {type(f).__name__}")
+        if f.vehicle is not None and not f.vehicle < count:
+            raise ValueError(f"fault {k}: vehicle must be an index 0..{count - 1}, got {f.vehicle!r}")
+    return tuple(sorted(items, key=lambda f: f.t_s))
 
 
 class FaultRunner:
@@ -122,7 +64,7 @@ class FaultRunner:
     (so within ``chunk_s``, 10 ms by default, of the scripted time).
     """
 
-    def __init__(self, faults: Sequence[ScriptedFault], fleet: Any, autopilots: Sequence[Any],
+    def __init__(self, faults: Sequence[Fault], fleet: Any, autopilots: Sequence[Any],
                  emit: Callable[[int | None, str, Any], None]) -> None:
         self.fleet = fleet
         self.autopilots = autopilots
@@ -134,10 +76,10 @@ class FaultRunner:
                 raise ValueError(f"fault at t = {f.t_s} s: mode {f.mode!r} is not a mode of the "
                                  f"{autopilots[0].NAME} autopilot")
         self.pending = list(faults)
-        self._ends: list[tuple[float, int, ScriptedFault]] = []  # (t_end, order, fault)
+        self._ends: list[tuple[float, int, Fault]] = []  # (t_end, order, fault)
         self._order = 0
         self._silent = [0] * n  # active silent faults per vehicle (float('inf') ends never)
-        self._gusts: list[ScriptedFault] = []
+        self._gusts: list[Fault] = []
         self.applied: list[dict[str, Any]] = []
 
     @property
@@ -156,15 +98,15 @@ class FaultRunner:
             f = self.pending.pop(0)
             self._start(f, t)
 
-    def _schedule_end(self, f: ScriptedFault) -> None:
+    def _schedule_end(self, f: Fault) -> None:
         if f.duration_s is None:
             return
         self._ends.append((f.t_s + f.duration_s, self._order, f))
         self._order += 1
         self._ends.sort()
 
-    def _start(self, f: ScriptedFault, t: float) -> None:
-        detail = f.detail()
+    def _start(self, f: Fault, t: float) -> None:
+        detail = fault_detail(f)
         detail["phase"] = "start"
         i = f.vehicle
         if f.kind == "silent":
@@ -191,7 +133,7 @@ class FaultRunner:
         self.applied.append({"t_s": round(t, 3), "id": i, **detail})
         self.emit(i, "fault", detail)
 
-    def _end(self, f: ScriptedFault) -> None:
+    def _end(self, f: Fault) -> None:
         i = f.vehicle
         if f.kind == "silent":
             assert i is not None
@@ -204,7 +146,7 @@ class FaultRunner:
         elif f.kind == "gust":
             self._gusts.remove(f)
             self._apply_gusts()
-        detail = f.detail()
+        detail = fault_detail(f)
         detail["phase"] = "end"
         self.emit(i, "fault", detail)
 
@@ -215,7 +157,7 @@ class FaultRunner:
         n = self.fleet.n
         off = np.zeros((n, 3))
         for g in self._gusts:
-            e, nn, u = g.velocity_enu_m_s  # type: ignore[misc]
+            e, nn, u = g.velocity_m_s  # type: ignore[misc]
             ned = np.array([nn, e, -u])
             if g.vehicle is None:
                 off += ned

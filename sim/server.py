@@ -67,6 +67,7 @@ from mavio.geo import ned_to_enu
 from mavio.keys import KEY_LEN, fingerprint
 from mavio.signing import REJECT_REASONS, signing_timestamp
 from mavio.urls import parse_url
+from scenario.model import Fault
 from scenario.world import World
 from sim.autopilot import AUTOPILOTS, Autopilot, TelemetryNoise, VehicleState
 from sim.faults import FaultRunner, scripted_faults
@@ -134,7 +135,7 @@ class SimServer:
                  wind: Any = None, host: str = "127.0.0.1", log_rate_hz: float = 50.0,
                  quiet: bool = False, impairment: ImpairmentSpec | None = None,
                  impair_vehicles: Sequence[int] | None = None, signing_key: bytes | None = None,
-                 faults: Sequence[Any] | None = None, lockstep: bool = False,
+                 faults: Sequence[Fault] | None = None, lockstep: bool = False,
                  lockstep_lead_s: float = LOCKSTEP_LEAD_S, lockstep_wait_s: float = LOCKSTEP_WAIT_S) -> None:
         if autopilot not in AUTOPILOTS:
             raise SimError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")

@@ -83,3 +83,34 @@ def test_nested_bench_faults_command_is_routed(capsys) -> None:
         main(["bench", "faults", "--help"])
     assert info.value.code == 0
     assert "formation bench faults" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fault,key,problem", [
+    ({"t_s": 1.0, "kind": "motor", "vehicle": 0, "motor": 4}, "faults[0].motor", "must be a rotor index 0..3, got 4"),
+    ({"t_s": 1.0, "kind": "motor", "vehicle": 0, "motor": 1, "thrust_factor": 1.5}, "faults[0].thrust_factor",
+     "must be within 0..1"),
+    ({"t_s": 1.0, "kind": "mode", "vehicle": 0}, "faults[0].mode", "must be a mode name"),
+    ({"t_s": 1.0, "kind": "gust", "duration_s": 2.0}, "faults[0].velocity_m_s", "is required for a gust"),
+    ({"t_s": 1.0, "kind": "gust", "velocity_m_s": [1, 0, 0]}, "faults[0].duration_s", "is required for a gust"),
+    ({"t_s": 1.0, "kind": "silent"}, "faults[0].vehicle", "is required for a silent fault"),
+    ({"t_s": 1.0, "kind": "silent", "vehicle": 5}, "faults[0].vehicle", "must be a vehicle index 0..4, got 5"),
+    ({"t_s": -1.0, "kind": "silent", "vehicle": 1}, "faults[0].t_s", "must be >= 0"),
+    ({"t_s": 1.0, "kind": "melt", "vehicle": 1}, "faults[0].kind", "must be one of silent, motor, mode, gust"),
+])
+def test_bad_faults_name_their_key(fault: dict, key: str, problem: str) -> None:
+    raw = _raw()
+    raw["faults"] = [fault]
+    with pytest.raises(ConfigError, match=problem) as exc:
+        parse_scenario(raw, "f.yaml")
+    assert exc.value.key == key
+
+
+def test_a_fault_built_in_code_is_checked_like_one_from_a_file() -> None:
+    from scenario.model import Fault, FaultError
+
+    with pytest.raises(FaultError, match=r"fault at t = 2.0 s: motor must be a rotor index 0..3, got 7"):
+        Fault(2.0, "motor", 0, motor=7)
+    with pytest.raises(ValueError, match="velocity_m_s is required for a gust"):
+        Fault(2.0, "gust", None, 1.0)
+    assert Fault(2.0, "mode", 1, mode="loiter").mode == "LOITER"
+    assert Fault(2.0, "motor", 1, motor=2).thrust_factor == 0.0
