@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
+from scenario.yamlfile import KeyedFileError, read_yaml
 
 AXES = ("x", "y", "z", "r")
 NEUTRAL_Z = 500
@@ -73,14 +73,8 @@ def stick_from_unit(x: float, y: float, z: float, r: float, buttons: int = 0) ->
                  buttons=buttons & 0xFFFF)
 
 
-class MappingError(ValueError):
+class MappingError(KeyedFileError):
     """A mapping file that cannot be read or does not match the schema."""
-
-    def __init__(self, path: str | Path, key: str, problem: str) -> None:
-        self.path = str(path)
-        self.key = key
-        self.problem = problem
-        super().__init__(f"{self.path}: {key}: {problem}" if key else f"{self.path}: {problem}")
 
 
 @dataclass(frozen=True)
@@ -176,14 +170,4 @@ def load_mapping(path: str | Path | None = None) -> Mapping:
             return parse_mapping(DEFAULT_MAPPING, "<built-in default mapping>")
     else:
         p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MappingError(p, "", f"cannot read file: {exc.strerror or exc}") from exc
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise MappingError(p, "", f"not valid YAML{at}: {getattr(exc, 'problem', exc)}") from exc
-    return parse_mapping(raw, p)
+    return parse_mapping(read_yaml(p, MappingError), p)

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from scenario.model import (
     FAULT_KINDS,
@@ -34,6 +33,7 @@ from scenario.model import (
     Vehicles,
     Workspace,
 )
+from scenario.yamlfile import read_yaml
 
 # ---------------------------------------------------------------------------------------------
 # Parsing helpers: each one names the key it reads.
@@ -384,16 +384,7 @@ def _parse_faults(r: _Reader, raw: Any, count: int) -> tuple[Fault, ...]:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario YAML file. Raises ConfigError naming file, key and problem."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(p, "", f"cannot read file: {exc.strerror or exc}") from exc
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError(p, "", f"not valid YAML{at}: {getattr(exc, 'problem', exc)}") from exc
+    raw = read_yaml(p, ConfigError)
     if not isinstance(raw, dict):
         raise ConfigError(p, "", "must be a YAML mapping at top level")
     return _parse(raw, p)

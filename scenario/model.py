@@ -8,23 +8,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mavio.geo import GeoOrigin
+from scenario.yamlfile import KeyedFileError
 
 
-class ConfigError(ValueError):
+class ConfigError(KeyedFileError):
     """A scenario file that cannot be read or does not match the schema."""
-
-    def __init__(self, path: str | Path, key: str, problem: str) -> None:
-        self.path = str(path)
-        self.key = key
-        self.problem = problem
-        where = f"{self.path}: {key}: " if key else f"{self.path}: "
-        super().__init__(where + problem)
 
 
 #: Geodetic origin of the mission ENU frame (WGS-84 degrees; altitude_m AMSL of mission z = 0): the same

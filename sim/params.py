@@ -14,20 +14,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
+
+from scenario.yamlfile import KeyedFileError, read_yaml
 
 DEFAULT_VEHICLE_FILE = Path(__file__).with_name("hector_quadrotor.yaml")
 
 
-class VehicleFileError(ValueError):
+class VehicleFileError(KeyedFileError):
     """A vehicle file that cannot be read or does not match the schema."""
-
-    def __init__(self, path: str | Path, key: str, problem: str) -> None:
-        self.path = str(path)
-        self.key = key
-        self.problem = problem
-        where = f"{self.path}: {key}: " if key else f"{self.path}: "
-        super().__init__(where + problem)
 
 
 @dataclass(frozen=True)
@@ -226,15 +220,7 @@ def load_vehicle_params(path: str | Path | None = None) -> VehicleParams:
     Raises :class:`VehicleFileError` (a ``ValueError``) naming the file, the key and the problem.
     """
     p = DEFAULT_VEHICLE_FILE if path is None else Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise VehicleFileError(p, "", f"cannot read: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise VehicleFileError(p, "", f"not valid YAML: {exc}") from exc
-    return params_from_dict(data, p)
+    return params_from_dict(read_yaml(p, VehicleFileError), p)
 
 
 def param_names() -> list[str]:
