@@ -293,7 +293,7 @@ class Autopilot:
         return None
 
     # -- setpoints ----------------------------------------------------------------------------
-    def velocity_payload(self, v: VehicleState, v_frd: Sequence[float], time_boot_ms: int) -> bytes:
+    def velocity_payload(self, v: VehicleState, v_frd: Sequence[float] | np.ndarray, time_boot_ms: int) -> bytes:
         """SET_POSITION_TARGET_LOCAL_NED (``SETPOINT_MSG_ID``) as its wire-order payload, for
         ``link.send_payload``: at 200 vehicles x 50 Hz a message object per setpoint cost 1 ms a tick."""
         return _SETPOINT.pack(time_boot_ms & 0xFFFFFFFF, 0.0, 0.0, 0.0, v_frd[0], v_frd[1], v_frd[2], 0.0, 0.0, 0.0,

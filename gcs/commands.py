@@ -14,6 +14,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.types import MessageSender
+
 log = logging.getLogger("gcs.commands")
 
 MAV_RESULT_ACCEPTED = 0
@@ -72,7 +74,7 @@ class Commander:
             return
         fut.set_result(msg)
 
-    async def command(self, link: Any, sysid: int, command: int, params: tuple[float, ...] = (),
+    async def command(self, link: MessageSender, sysid: int, command: int, params: tuple[float, ...] = (),
                       timeout_s: float | None = None, retries: int | None = None) -> Any:
         """Send a COMMAND_LONG; return its ACCEPTED ack or raise CommandError."""
         p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))

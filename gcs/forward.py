@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gcs.links import Link
 
 log = logging.getLogger("gcs.forward")
 
@@ -18,7 +21,7 @@ class Forwarder:
     def __init__(self, vehicle_links: Callable[[int], list[Any]],
                  on_manual_control: Callable[[Any, str, Any], bool]) -> None:
         """``vehicle_links(target)``: the links to send a message for ``target`` to (0 = all)."""
-        self.links: list[Any] = []
+        self.links: list[Link] = []
         self._vehicle_links = vehicle_links
         self._on_manual_control = on_manual_control
         self.relayed_out = 0
@@ -26,7 +29,7 @@ class Forwarder:
         self.unroutable_in = 0
         self.manual_control_in = 0
 
-    def add(self, link: Any) -> None:
+    def add(self, link: Link) -> None:
         self.links.append(link)
 
     def relay_out(self, msg: Any) -> None:
@@ -38,7 +41,7 @@ class Forwarder:
             link.send_raw(buf)
         self.relayed_out += 1
 
-    def on_message(self, link: Any, msg: Any) -> None:
+    def on_message(self, link: Link, msg: Any) -> None:
         """A message from a user interface."""
         if msg.get_type() == "MANUAL_CONTROL":
             self.manual_control_in += 1

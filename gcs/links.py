@@ -208,6 +208,8 @@ class Link:
     def _take_fields(self, item: tuple, addr: tuple[str, int] | None) -> bool:
         """Offer a value tuple to ``on_fields``; False: it wants the message object."""
         msgid, src, comp, seq, values, frame = item
+        if self.on_fields is None:
+            return False
         try:
             if not self.on_fields(self, msgid, src, comp, seq, values):
                 return False
@@ -415,12 +417,12 @@ def send_payload_rows(links: Sequence[Link], msgid: int, payloads: np.ndarray, t
         return
     m = len(rows)
     body = payloads if m == len(links) else payloads[rows]
-    d = np.array(dest, dtype=np.int64).reshape(m, 3).T.copy()  # contiguous rows: the types the kernel was built for
+    dst = np.array(dest, dtype=np.int64).reshape(m, 3).T.copy()  # contiguous rows: the types the kernel was built for
     ids = np.array([(links[k].mav.srcSystem, links[k].mav.srcComponent) for k in rows], dtype=np.int64).T.copy()
     frames = np.zeros((m, spec.size + 12), dtype=np.uint8)
     lengths = np.zeros(m, dtype=np.int64)
     results = np.zeros(m, dtype=np.int64)
-    telemetry.send_frames(d[0], d[1], d[2], np.array(seqs, dtype=np.int64), ids[0], ids[1], msgid,
+    telemetry.send_frames(dst[0], dst[1], dst[2], np.array(seqs, dtype=np.int64), ids[0], ids[1], msgid,
                           spec.extra[0], body, frames, lengths, results)
     for j, k in enumerate(rows):
         link = links[k]

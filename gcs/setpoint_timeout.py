@@ -24,10 +24,14 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from gcs.adapters import Autopilot, ParamError
 from gcs.vehicle import VehicleState
+from scenario import Scenario
+
+if TYPE_CHECKING:
+    from control.checks import Finding
 
 
 class SetpointTimeoutError(RuntimeError):
@@ -52,7 +56,7 @@ class SetpointTimeouts:
 
     # -- before arming --------------------------------------------------------------------
     async def configure(self, vehicles: Sequence[VehicleState], adapters: Sequence[Autopilot],
-                        scenario: Any) -> None:
+                        scenario: Scenario) -> None:
         """Every vehicle set (or, with ``keep``, judged) and confirmed; SetpointTimeoutError otherwise."""
         results = await asyncio.gather(*[self._configure_one(v, a, scenario)
                                          for v, a in zip(vehicles, adapters, strict=True)], return_exceptions=True)
@@ -66,7 +70,7 @@ class SetpointTimeouts:
             self.refused = "; ".join(errors)
             raise SetpointTimeoutError(self.refused)
 
-    async def _configure_one(self, v: VehicleState, a: Autopilot, scenario: Any) -> None:
+    async def _configure_one(self, v: VehicleState, a: Autopilot, scenario: Scenario) -> None:
         name = self._param(v, a)
         prev = await a.get_param(v, name)
         self.previous[v.sysid] = prev
@@ -92,7 +96,7 @@ class SetpointTimeouts:
         self.params[v.sysid] = name
         return name
 
-    def _judge(self, scenario: Any, value: float) -> list[Any]:
+    def _judge(self, scenario: Scenario, value: float) -> list[Finding]:
         """The findings of control.checks.physical_findings that fail for a setpoint timeout of ``value``."""
         if value in self._judged:
             return self._judged[value]
@@ -109,12 +113,12 @@ class SetpointTimeouts:
 
     # -- re-attach ------------------------------------------------------------------------
     def start_reattach(self, vehicles: Sequence[VehicleState], adapters: Sequence[Autopilot],
-                       scenario: Any) -> None:
+                       scenario: Scenario) -> None:
         """In the background while the re-attached fleet is held and landed (:meth:`restore` waits for it)."""
         self._pending = asyncio.create_task(self._reattach(vehicles, adapters, scenario), name="setpoint-timeout")
 
     async def _reattach(self, vehicles: Sequence[VehicleState], adapters: Sequence[Autopilot],
-                        scenario: Any) -> None:
+                        scenario: Scenario) -> None:
         results = await asyncio.gather(*[self._configure_one(v, a, scenario)
                                          for v, a in zip(vehicles, adapters, strict=True)], return_exceptions=True)
         for r in results:

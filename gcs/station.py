@@ -22,6 +22,7 @@ from gcs.commands import Commander
 from gcs.forward import Forwarder
 from gcs.human import HumanInput
 from gcs.links import Link, open_link
+from gcs.types import PayloadSender
 from gcs.vehicle import FIELD_MESSAGE_IDS, MAV_TYPE_GCS, VehicleState
 from mavio.geo import TangentPlane
 
@@ -149,7 +150,7 @@ class GroundStation:
             link.close()
 
     # -- routing ------------------------------------------------------------------------------
-    def _links_for_target(self, target: int) -> list[Link]:
+    def _links_for_target(self, target: int) -> list[PayloadSender]:
         if target == 0:
             return list(self.links)
         v = self.by_sysid.get(target)

@@ -645,7 +645,7 @@ class FastLane:
     def set_peer(self, fd: int, addr: tuple[str, int] | None) -> None:
         """The one address the socket's datagrams may come from on the fast lane (None: none)."""
         ip = ipv4(addr[0]) if addr is not None else None
-        self.peer[fd] = -1 if ip is None else (ip, addr[1])
+        self.peer[fd] = -1 if ip is None or addr is None else (ip, addr[1])
 
     def run(self, epfd: int, rounds_max: int) -> tuple[int, int, int, bool]:
         self.batch += 1

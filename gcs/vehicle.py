@@ -34,6 +34,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs import telemetry
+from gcs.types import PayloadSender
 from mavio.geo import TangentPlane
 
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -186,7 +187,7 @@ class VehicleClock:
 class VehicleState:
     """What the ground station knows about one vehicle (updated from its messages)."""
 
-    def __init__(self, sysid: int, link: Any, plane: TangentPlane,
+    def __init__(self, sysid: int, link: PayloadSender, plane: TangentPlane,
                  local_offset_enu: np.ndarray | None = None) -> None:
         self.sysid = sysid
         self.link = link
