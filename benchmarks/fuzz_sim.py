@@ -1,7 +1,7 @@
 """Long fuzz run of the simulator's vehicle ports (byte-level entry point ``SimServer.handle_datagram``).
 
 Entry points: ArduPilot, PX4, ArduPilot with signing from boot, PX4 with signing, each fed
-``--inputs`` hostile datagrams in-process (:func:`sim.fuzzing.run_campaign`: valid frames of every
+``--inputs`` hostile datagrams in-process (:func:`support.fuzz_sim.run_campaign` in tests/support: valid frames of every
 handled message with edge-case fields, MAVLink 1 and 2, truncation, bit flips, wrong CRCs, huge
 lengths, unknown ids, random bytes, garbage, several frames per datagram; with signing also unsigned,
 wrongly signed and replayed frames), half on the ground and half in flight. After each run the
@@ -24,11 +24,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# the fuzzers are test support code (tests/support), not installed: put tests/ on the path
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
-
-from sim import fuzzing as fz  # noqa: E402
+from support import fuzz_sim as fz  # noqa: E402
 
 KEY = bytes(range(7, 39))
 COLUMNS = ("bad_prefix", "bad_crc", "truncated", "bad_header", "unknown_msgid", "parse_error", "unsigned",

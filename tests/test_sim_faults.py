@@ -1,6 +1,6 @@
 """Scripted faults (silent, motor, mode, gust) applied by the simulator at their simulated time.
 
-In-process (no sockets): a ground station from :mod:`sim.fuzzing` drives an offline server.
+In-process (no sockets): a ground station from :mod:`support.fuzz_sim` (tests/support) drives an offline server.
 """
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as m2
+from support.fuzz_sim import OfflineGCS, take_off_for_fuzz
 
 from scenario.adapt import world_from_scenario
 from scenario.model import Fault
 from scenario.world import default_world
-from sim.fuzzing import OfflineGCS, take_off_for_fuzz
 from sim.server import SimError, SimServer
 
 

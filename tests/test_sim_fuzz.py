@@ -16,16 +16,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as m2
+from support import fuzz_sim as fz
+from support.hostile import INT_RANGES
 
 from scenario.world import default_world
-from sim import fuzzing as fz
 from sim.autopilot import AUTOPILOTS
 from sim.server import SimError, SimServer
 
 FUZZ_SETTINGS = settings(max_examples=300, deadline=None, database=None, derandomize=True,
                          suppress_health_check=list(HealthCheck))
-_INT = {"b": (-128, 127), "B": (0, 255), "h": (-32768, 32767), "H": (0, 65535), "i": (-2**31, 2**31 - 1),
-        "I": (0, 2**32 - 1), "q": (-2**63, 2**63 - 1), "Q": (0, 2**64 - 1)}
 
 
 def _field(code: str, count: int, name: str) -> st.SearchStrategy:
@@ -37,7 +36,7 @@ def _field(code: str, count: int, name: str) -> st.SearchStrategy:
         return st.floats(width=32, allow_nan=True, allow_infinity=True)
     if code == "d":
         return st.floats(allow_nan=True, allow_infinity=True)
-    lo, hi = _INT[code]
+    lo, hi = INT_RANGES[code]
     full = st.integers(lo, hi)
     if name in ("target_system", "target", "target_component"):
         return st.one_of(st.sampled_from([0, 1]), full)

@@ -17,13 +17,13 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink picks its dialect
 
 import pytest  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as m2  # noqa: E402
+from support.fuzz_sim import OfflineGCS  # noqa: E402
 
 from mavio.errors import KeyFileError  # noqa: E402
 from mavio.keys import key_file_warning, load_key  # noqa: E402
 from mavio.signing import signing_timestamp as now_10us  # noqa: E402
 from scenario.world import default_world  # noqa: E402
 from sim import cli  # noqa: E402
-from sim.fuzzing import OfflineGCS  # noqa: E402
 from sim.server import SimError, SimServer  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,45 +1,47 @@
-"""Hostile input for the simulator's vehicle ports: generators, mutators, an in-process ground station.
+"""Hostile input for the simulator's vehicle ports: frame factory, mutation kinds, an in-process ground station.
 
-Used by ``tests/test_sim_fuzz.py`` (short hypothesis run) and ``benchmarks/fuzz_sim.py`` (long run).
+Test support code (see :mod:`support`), built on the shared generator :mod:`support.hostile`. Used by
+``tests/test_sim_fuzz.py`` (short hypothesis run), ``tests/test_sim_faults.py`` /
+``tests/test_sim_signing.py`` (the in-process ground station) and ``benchmarks/fuzz_sim.py`` (long run).
 The entry point under test is :meth:`sim.server.SimServer.handle_datagram` (one UDP datagram in),
 driven in-process on a server stepped with :meth:`sim.server.SimServer.step_offline`.
 
 * :func:`message_types` - every message the simulated autopilot handles (its ``on_*`` methods),
   plus a few it does not.
-* :class:`FrameFactory` - valid MAVLink 2 (and 1) frames of those messages with field values drawn
-  from edge cases (NaN, +-inf, +-3.4e38, denormals, type minima/maxima, out-of-range enums and
-  commands), addressed mostly to the vehicle, signed when a key is given; framed with
-  :mod:`mavio.framing` (pymavlink's CRC, the spec's signature block).
-* :func:`mutate` - truncation, bit flips, wrong CRC, huge / wrong length byte, unknown message id,
-  random bytes, garbage prefix, several frames in one datagram, bad signature, replay.
+* :class:`FrameFactory` - valid MAVLink 2 (and 1) frames of those messages with field values from
+  :mod:`support.hostile`'s pools, aimed like a ground station's (mostly addressed to the vehicle,
+  edge-case commands, frames, type masks, modes, parameter names), signed when a key is given.
+* :func:`mutate` - one datagram of a :data:`MUTATIONS` kind: :mod:`support.hostile`'s truncation, bit
+  flips, wrong CRC, huge / short length byte, unknown message id, random bytes, garbage prefix,
+  several frames in one datagram; with signing also bad signature, unsigned and replay.
 * :class:`OfflineGCS` - a ground station talking to one vehicle of an offline server, and
-  :func:`check_vehicle_state` / :func:`fly_normal_sequence`, the "no corrupted state" checks.
+  :func:`check_vehicle_state` / :func:`fly_normal_sequence`, the "no corrupted state" checks;
+  :func:`run_campaign` puts them together.
 """
 
 from __future__ import annotations
 
 import math
-import re
-import struct
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
-from mavio.framing import IFLAG_SIGNED, pack_v1, pack_v2, signature_block
 from mavio.signing import GROUND_STATION_POLICY, SignedMAVLink, signing_timestamp
+from scenario.world import default_world
+from sim.autopilot import AUTOPILOTS
+from sim.server import SimServer
+from support import hostile
 
-INTERESTING_FLOATS = (math.nan, math.inf, -math.inf, 0.0, -0.0, 1.0, -1.0, 0.5, 2.0, 5.0, 4.0, 100.0, 1e6,
-                      21196.0, 3.4e38, -3.4e38, 1e-45, -1e-45, 1e-38, 65535.0, -2147483648.0)
-_INT_RANGES = {"b": (-128, 127), "B": (0, 255), "h": (-32768, 32767), "H": (0, 65535),
-               "i": (-2**31, 2**31 - 1), "I": (0, 2**32 - 1), "q": (-2**63, 2**63 - 1), "Q": (0, 2**64 - 1)}
 EXTRA_TYPES = ("HEARTBEAT", "ATTITUDE", "STATUSTEXT", "RADIO_STATUS", "SYSTEM_TIME", "RC_CHANNELS_OVERRIDE")
 COMMANDS = (400, 176, 22, 21, 20, 511, 510, 512, 520, 410, 115, 192, 0, 1, 31000, 65535)
 PARAM_NAMES = (b"GUID_TIMEOUT", b"MAV_SYSID", b"SYSID_THISMAV", b"MAV_GCS_SYSID", b"ARMING_CHECK", b"WPNAV_SPEED_UP",
                b"COM_OF_LOSS_T", b"MAV_SYS_ID", b"RTL_ALT", b"NOPE", b"", b"\xff\xfe\x00x", b"A" * 16)
 FRAMES = (0, 1, 3, 5, 6, 7, 8, 9, 12, 200, 255)
 MASKS = (3527, 1479, 0, 0xFFFF, 3576, 0x0DC0, 0x0200, 0x0E38, 2503)
+CUSTOM_MODES = (0, 2, 4, 5, 6, 9, 16, 17, 3, 393216, 50593792, 67371008, 100925440)
 PROTECTED = ("SETUP_SIGNING",)  # never addressed to the vehicle with a real key (it would lock the fuzzer out)
 
 
@@ -49,15 +51,6 @@ def message_types(autopilot_cls: type) -> tuple[str, ...]:
     return tuple(handled) + tuple(t for t in EXTRA_TYPES if t not in handled)
 
 
-def _fields(cls: Any) -> list[tuple[str, str, int]]:
-    """(name, struct code, count) per wire-order field; 's' fields have count = length."""
-    codes = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format)
-    out = []
-    for name, (count, code) in zip(cls.ordered_fieldnames, codes, strict=True):
-        out.append((name, code, int(count) if count else 1))
-    return out
-
-
 class FrameFactory:
     """Valid frames with edge-case fields (see the module docstring). Deterministic for a seed."""
 
@@ -65,80 +58,53 @@ class FrameFactory:
                  key: bytes | None = None) -> None:
         self.rng = np.random.default_rng(seed)
         self.types = tuple(types)
-        self.classes = {t: m2.mavlink_map[getattr(m2, "MAVLINK_MSG_ID_" + t)] for t in self.types}
-        self.layout = {t: _fields(c) for t, c in self.classes.items()}
-        self.mav = m2.MAVLink(None, srcSystem=src[0], srcComponent=src[1])
+        self.classes = {t: hostile.message_class(t) for t in self.types}
+        self.layout = {t: hostile.fields(c) for t, c in self.classes.items()}
+        self.src = src
+        self.seq = 0
         self.key = key
-        if key is not None:
-            self.mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.timestamp = signing_timestamp()
+        self.timestamp = signing_timestamp() if key is not None else 0  # of the last signed frame
         self.history: list[bytes] = []  # signed frames sent, for replays
 
     # ------------------------------------------------------------------ values
-    def _float(self) -> float:
+    def _bias(self, msg_type: str, sysid: int) -> hostile.Bias:
+        """Aim fields the way a ground station would (most often): at vehicle ``sysid``, at commands,
+        frames, type masks and modes the autopilots know, at parameter names they have."""
         r = self.rng
-        if r.random() < 0.6:
-            return INTERESTING_FLOATS[int(r.integers(len(INTERESTING_FLOATS)))]
-        return float(r.normal(0.0, 10.0 ** r.integers(0, 6)))
 
-    def _int(self, code: str) -> int:
-        lo, hi = _INT_RANGES[code]
-        r = self.rng.random()
-        if r < 0.3:
-            return int(self.rng.choice([lo, hi, 0, 1, hi - 1, lo + 1 if lo < 0 else 2]))
-        if code == "Q":
-            return int(self.rng.integers(0, 2**63)) * 2 + int(self.rng.integers(0, 2))
-        return int(self.rng.integers(lo, hi, endpoint=True))
+        def bias(name: str, code: str, count: int) -> Any:
+            if code == "s":
+                return hostile.pick(r, PARAM_NAMES)[:count] if name == "param_id" else None
+            if code in "cfd":
+                return None
+            if name in ("target_system", "target") and r.random() < 0.85:
+                return hostile.pick(r, (sysid, sysid, sysid, 0, 255 if code == "B" else sysid))
+            if name == "target_component" and r.random() < 0.85:
+                return hostile.pick(r, (1, 0, 1, 190))
+            if name == "command" and r.random() < 0.85:
+                return hostile.pick(r, COMMANDS)
+            if name == "coordinate_frame" and r.random() < 0.85:
+                return hostile.pick(r, FRAMES)
+            if name == "type_mask" and r.random() < 0.85:
+                return hostile.pick(r, MASKS)
+            if name == "mission_type" and r.random() < 0.8:
+                return hostile.pick(r, (0, 1, 2, 255))
+            if name == "custom_mode" and r.random() < 0.8:
+                return hostile.pick(r, CUSTOM_MODES)
+            if name == "base_mode" and r.random() < 0.8:
+                return hostile.pick(r, (1, 0, 217, 255))
+            if name in ("x", "y", "z", "r") and msg_type == "MANUAL_CONTROL" and r.random() < 0.5:
+                return hostile.pick(r, (0, 500, 1000, -1000, -1, 32767, -32768))
+            return None
 
-    def _value(self, msg_type: str, name: str, code: str, count: int, sysid: int) -> list[Any]:
-        r = self.rng
-        pick = lambda seq: seq[int(r.integers(len(seq)))]  # noqa: E731
-        if code == "s":
-            if name == "param_id":
-                return [pick(PARAM_NAMES)[:count]]
-            return [bytes(r.integers(0, 256, size=int(r.integers(0, count + 1)), dtype=np.uint8))]
-        if code == "c":
-            return [bytes([int(r.integers(0, 256))])]
-        vals: list[Any] = []
-        for _ in range(count):
-            if code in "fd":
-                vals.append(self._float())
-                continue
-            v = self._int(code)
-            u = r.random()
-            if name in ("target_system", "target") and u < 0.85:
-                v = pick((sysid, sysid, sysid, 0, 255 if code == "B" else sysid))
-            elif name == "target_component" and u < 0.85:
-                v = pick((1, 0, 1, 190))
-            elif name == "command" and u < 0.85:
-                v = pick(COMMANDS)
-            elif name == "coordinate_frame" and u < 0.85:
-                v = pick(FRAMES)
-            elif name == "type_mask" and u < 0.85:
-                v = pick(MASKS)
-            elif name == "mission_type" and u < 0.8:
-                v = pick((0, 1, 2, 255))
-            elif name == "custom_mode" and u < 0.8:
-                v = pick((0, 2, 4, 5, 6, 9, 16, 17, 3, 393216, 50593792, 67371008, 100925440))
-            elif name == "base_mode" and u < 0.8:
-                v = pick((1, 0, 217, 255))
-            elif name in ("x", "y", "z", "r") and msg_type == "MANUAL_CONTROL" and u < 0.5:
-                v = pick((0, 500, 1000, -1000, -1, 32767, -32768))
-            if code in _INT_RANGES:
-                lo, hi = _INT_RANGES[code]
-                v = min(max(int(v), lo), hi)
-            vals.append(v)
-        return vals
+        return bias
 
     # ------------------------------------------------------------------ frames
     def message(self, sysid: int, msg_type: str | None = None) -> tuple[str, bytes]:
         """(type, payload bytes in wire order) of one message with edge-case fields for vehicle ``sysid``."""
-        t = msg_type or self.types[int(self.rng.integers(len(self.types)))]
+        t = msg_type or hostile.pick(self.rng, self.types)
         cls = self.classes[t]
-        args: list[Any] = []
-        for name, code, count in self.layout[t]:
-            args.extend(self._value(t, name, code, count, sysid))
+        args = hostile.random_args(self.rng, cls, self._bias(t, sysid), self.layout[t])
         if t in PROTECTED:
             # keep secret_key all zero (signing off) or address another system
             offsets, k = {}, 0
@@ -150,27 +116,21 @@ class FrameFactory:
                 args[at:at + n] = [0] * n
             else:
                 args[offsets["target_system"][0]] = (sysid % 250) + 2  # != sysid, != 0
-        payload = struct.pack(cls.unpacker.format, *args)
-        return t, payload
+        return t, cls.unpacker.pack(*args)
 
     def frame(self, t: str, payload: bytes, *, mavlink1: bool = False, sign: bool | None = None,
               key: bytes | None = None) -> bytes:
         """Frame a payload (MAVLink 2, trailing zeros trimmed; or MAVLink 1), CRC and optional signature."""
-        cls = self.classes[t]
-        mav = self.mav
-        seq = mav.seq
-        mav.seq = (mav.seq + 1) % 256
+        seq = self.seq
+        self.seq = (self.seq + 1) % 256
         sign = (self.key is not None) if sign is None else sign
-        if mavlink1 and cls.id < 256:
-            return pack_v1(payload, seq, mav.srcSystem, mav.srcComponent, cls.id, cls.crc_extra)
-        out = pack_v2(payload, seq, mav.srcSystem, mav.srcComponent, cls.id, cls.crc_extra,
-                      IFLAG_SIGNED if sign else 0)
-        if sign:
-            k = key if key is not None else self.key
-            assert k is not None
-            mav.signing.timestamp += 1
-            out += signature_block(out, k, 0, mav.signing.timestamp)
-            self.history.append(out)
+        if not sign or (mavlink1 and self.classes[t].id < 256):
+            return hostile.frame(self.classes[t], payload, seq, self.src, mavlink1=mavlink1)
+        k = key if key is not None else self.key
+        assert k is not None
+        self.timestamp += 1
+        out = hostile.frame(self.classes[t], payload, seq, self.src, key=k, timestamp=self.timestamp)
+        self.history.append(out)
         return out
 
     def valid(self, sysid: int, msg_type: str | None = None) -> bytes:
@@ -178,56 +138,36 @@ class FrameFactory:
         return self.frame(t, payload)
 
 
+#: the kinds of :func:`mutate`; the first 11 need no signing (tests slice ``MUTATIONS[:11]``)
 MUTATIONS = ("valid", "mavlink1", "truncate", "bitflip", "bad_crc", "huge_length", "short_length", "unknown_id",
              "random_bytes", "garbage_prefix", "multi", "bad_signature", "unsigned", "replay")
 
 
 def mutate(ff: FrameFactory, sysid: int, kind: str) -> bytes:
-    """One hostile datagram of mutation ``kind`` (one of :data:`MUTATIONS`)."""
+    """One hostile datagram of mutation ``kind`` (one of :data:`MUTATIONS`): a frame of ``ff`` for
+    vehicle ``sysid`` changed by :mod:`support.hostile` (its :data:`~support.hostile.FRAME_MUTATIONS`
+    by the same names); ``multi`` is 2 to 5 datagrams of the first six kinds in one."""
     r = ff.rng
     if kind == "random_bytes":
-        return bytes(r.integers(0, 256, size=int(r.integers(0, 300)), dtype=np.uint8))
+        return hostile.random_bytes(r)
     if kind == "multi":
-        return b"".join(mutate(ff, sysid, MUTATIONS[int(r.integers(0, 6))]) for _ in range(int(r.integers(2, 6))))
+        n = int(r.integers(2, 6))
+        return hostile.concatenate([mutate(ff, sysid, MUTATIONS[int(r.integers(0, 6))]) for _ in range(n)])
     if kind == "replay" and ff.history:
-        return ff.history[int(r.integers(max(0, len(ff.history) - 200), len(ff.history)))]
+        return hostile.replay(r, ff.history)
     t, payload = ff.message(sysid)
     if kind == "mavlink1":
         return ff.frame(t, payload, mavlink1=True)
     if kind == "unsigned":
         return ff.frame(t, payload, sign=False)
     if kind == "bad_signature":
-        return ff.frame(t, payload, sign=True, key=bytes(r.integers(0, 256, size=32, dtype=np.uint8)))
-    f = bytearray(ff.frame(t, payload))
+        return ff.frame(t, payload, sign=True, key=hostile.random_key(r))
+    f = ff.frame(t, payload)
     if kind == "valid" or kind == "replay":
-        return bytes(f)
-    if kind == "truncate":
-        return bytes(f[:int(r.integers(0, len(f)))])
-    if kind == "bitflip":
-        for _ in range(int(r.integers(1, 9))):
-            k = int(r.integers(len(f)))
-            f[k] ^= 1 << int(r.integers(8))
-        return bytes(f)
-    sig = 13 if f[0] == 253 and f[2] & 1 else 0
-    if kind == "bad_crc":
-        f[len(f) - sig - 2] ^= 1 + int(r.integers(255))
-        return bytes(f)
-    if kind == "huge_length":
-        f[1] = 255
-        return bytes(f)
-    if kind == "short_length":
-        f[1] = int(r.integers(0, max(1, f[1])))
-        return bytes(f)
-    if kind == "unknown_id":
-        if f[0] == 253:
-            mid = int(r.integers(20000, 2**24))
-            f[7], f[8], f[9] = mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16
-        else:
-            f[5] = 255
-        return bytes(f)
-    if kind == "garbage_prefix":
-        return bytes(r.integers(0, 256, size=int(r.integers(1, 40)), dtype=np.uint8)) + bytes(f)
-    raise ValueError(f"unknown mutation {kind!r}")
+        return f
+    if kind not in hostile.FRAME_MUTATIONS:
+        raise ValueError(f"unknown mutation {kind!r}")
+    return hostile.mutate_frame(r, f, kind)
 
 
 # ---------------------------------------------------------------------------------- in-process GCS
@@ -436,12 +376,6 @@ def run_campaign(autopilot: str, n_inputs: int, seed: int = 0, key: bytes | None
     flown (:func:`fly_normal_sequence`). Returns counts and figures; raises AssertionError on a
     failed check. ``crashes`` counts exceptions out of the entry point and handler errors.
     """
-    import time
-
-    from scenario.world import default_world
-    from sim.autopilot import AUTOPILOTS
-    from sim.server import SimServer
-
     cls, make_params = AUTOPILOTS[autopilot]
     srv = SimServer(default_world(1), autopilot=autopilot, quiet=True, ready_delay_s=1.0, signing_key=key,
                     seed=seed)
