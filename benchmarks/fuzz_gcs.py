@@ -1,7 +1,7 @@
 """Fuzz the ground station's byte-level entry points: >= 100,000 inputs per entry point and mode.
 
 Entry points: a vehicle link and the joystick link of a real :class:`gcs.station.GroundStation`
-(:mod:`gcs.fuzzing`: transport-less links, so every input takes a datagram's path through
+(:mod:`support.fuzz_gcs` in tests/support: transport-less links, so every input takes a datagram's path through
 ``Link.feed``), unsigned and with signing on. Inputs: random bytes, valid MAVLink 1 / 2 frames
 with extreme fields (NaN, inf, integer extremes), truncated, bit-flipped, wrong CRC, huge length,
 unknown message id, concatenations. After every input the invariants of ``Target.check`` are
@@ -16,13 +16,18 @@ rejected counters, invariant failures.
 from __future__ import annotations
 
 import argparse
-import random
+import sys
 import time
+from pathlib import Path
 
-from pymavlink.dialects.v20 import ardupilotmega as m2
+# the fuzzers are test support code (tests/support), not installed: put tests/ on the path
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from gcs.fuzzing import SYSTEM_IDS, Target, make_input
-from mavio.signing import signing_timestamp
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as m2  # noqa: E402
+from support.fuzz_gcs import SYSTEM_IDS, Target, make_input  # noqa: E402
+
+from mavio.signing import signing_timestamp  # noqa: E402
 
 KEY = bytes(range(32))
 
@@ -42,7 +47,7 @@ def run(entry: str, signed: bool, n: int, seed: int) -> dict:
     key = KEY if signed else None
     t = Target(key)
     seed_vehicles(t, key)
-    rng = random.Random(seed)
+    rng = np.random.default_rng(seed)
     failures = 0
     worst = 0.0
     t0 = time.perf_counter()

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import random
 import stat
 import time
 
@@ -15,11 +14,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as m2
+from support.fuzz_gcs import KINDS, Target, make_input
 
 from formation import keygen
 from gcs.cli import is_loopback_url
 from gcs.forward import Forwarder
-from gcs.fuzzing import KINDS, Target, make_input
 from gcs.links import new_codec
 from mavio.signing import SIGNING_EPOCH_UNIX_S as SIGNING_EPOCH_S
 
@@ -59,7 +58,7 @@ def test_random_bytes_never_crash_or_corrupt(inputs):
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.integers(0, 2**32 - 1), st.sampled_from(KINDS), st.booleans())
 def test_mutated_mavlink_frames_never_crash_or_corrupt(seed, kind, signed):
-    rng = random.Random(seed)
+    rng = np.random.default_rng(seed)
     t = Target(KEY if signed else None)
     for sysid in (1, 2, 3):
         t.feed("vehicle", frame(heartbeat(), sysid, key=KEY if signed else None))
