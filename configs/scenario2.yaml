@@ -108,3 +108,5 @@ safety:
   stale_telemetry_s: 1.0         # detection_before_timeout: T_det + 1/f = 1.0 + 1/20 = 1.05 s <= setpoint_timeout_s 1.1 s
   max_relative_speed_m_s: 0.2    # blind_flight_vehicle_lost: D = 0.2 x 1.05 + 3.0/(2 x 20) = 0.285 m <= S (and 0.46 m above)
   contact_margin_m: 0.1          # contact_distance: d_low - u = 1.6 - 0.679 = 0.921 >= d_c + m = 0.8 + 0.1 = 0.9 m
+  # the others come down vertically 3 m (horizontally) clear of a lost or faulty vehicle: 3 - 0.679 >= 0.9 m
+  land_clearance_m: 3.0

@@ -552,6 +552,7 @@ class _Phys:
     v_max: float  # navigation.vehicle_max_speed_m_s
     a_b: float  # vehicles.brake_accel_m_s2
     v_rel: float  # safety.max_relative_speed_m_s
+    clear: float  # safety.land_clearance_m
     clearance: np.ndarray  # (l,) d*_ij - rho_inf - d_c - u per edge
     s_min: float  # S, min of clearance
     s_edge: int  # the edge that sets S
@@ -568,7 +569,8 @@ def _phys(s: Scenario, sp: _Spec, setpoint_timeout_s: float | None) -> _Phys:
                  t_sp=float(sf.setpoint_timeout_s if setpoint_timeout_s is None else setpoint_timeout_s),
                  t_det=float(sf.stale_telemetry_s), f=float(s.gcs.rate_hz),
                  v_max=float(s.navigation.vehicle_max_speed_m_s), a_b=float(v.brake_accel_m_s2),
-                 v_rel=float(sf.max_relative_speed_m_s), clearance=clearance, s_min=float(clearance[k]), s_edge=k)
+                 v_rel=float(sf.max_relative_speed_m_s), clear=float(sf.land_clearance_m),
+                 clearance=clearance, s_min=float(clearance[k]), s_edge=k)
 
 
 def _spacing(sp: _Spec, ph: _Phys) -> str:
@@ -580,18 +582,27 @@ def _spacing(sp: _Spec, ph: _Phys) -> str:
 def _check_contact(sp: _Spec, ph: _Phys) -> Finding:
     lhs, need = sp.d_low - ph.u, ph.d_c + ph.m
     ok = lhs >= need - PHYS_TOL
+    clear_ok = ph.clear - ph.u >= need - PHYS_TOL
     values = {"d_low_m": sp.d_low, "contact_distance_m": ph.d_c, "radius_m": ph.radius,
               "position_uncertainty_m": ph.u, "position_sigma_m": ph.sigma, "contact_margin_m": ph.m,
-              "margin_m": lhs - need}
+              "margin_m": lhs - need, "land_clearance_m": ph.clear, "land_clearance_margin_m": ph.clear - ph.u - need}
     text = (f"d_low - u = {sp.d_low:g} - {ph.u:.3f} = {lhs:.3f} m {'>=' if ok else '<'} d_c + m = {ph.d_c:g} + "
             f"{ph.m:g} = {need:.3f} m (contact distance d_c = 2 x vehicles.radius_m {ph.radius:g} m, "
             f"u = 3 sqrt(2) x position_sigma {ph.sigma:g} m, m = safety.contact_margin_m)")
-    if ok:
+    clear = (f"safety.land_clearance_m - u = {ph.clear:g} - {ph.u:.3f} = {ph.clear - ph.u:.3f} m "
+             f"{'>=' if clear_ok else '<'} {need:.3f} m (the others come down that far, horizontally, from a lost "
+             "or faulty vehicle)")
+    if ok and clear_ok:
         return Finding("contact_distance", "pass",
-                       f"min pair distance > d_low means no contact even with position errors: {text}", values)
+                       f"min pair distance > d_low means no contact even with position errors: {text}; {clear}",
+                       values)
+    if not ok:
+        return Finding("contact_distance", "fail",
+                       f"two vehicles at d_low may touch: {text}; raise formation.d_low_m to >= {need + ph.u:.3f} m",
+                       values)
     return Finding("contact_distance", "fail",
-                   f"two vehicles at d_low may touch: {text}; raise formation.d_low_m to >= {need + ph.u:.3f} m",
-                   values)
+                   f"a vehicle landing past a lost one may touch it: {clear}; raise safety.land_clearance_m to >= "
+                   f"{need + ph.u:.3f} m", values)
 
 
 def _check_uncertainty(sp: _Spec, ph: _Phys) -> Finding:

@@ -147,6 +147,7 @@ class Safety:
     max_relative_speed_m_s: float = 0.2  # any two vehicles' commanded velocities differ by at most this
     max_late_ticks: int = 3  # this many control ticks in a row that each skipped one: hold
     max_tick_late_s: float = 0.25  # a control tick later than this (vehicle seconds) means hold
+    land_clearance_m: float = 3.0  # before landing, the others hold this far (horizontally) from a lost/faulty one
 
 
 @dataclass(frozen=True)
@@ -487,7 +488,7 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
                     "stale_telemetry_s", "geofence_margin_m", "max_tilt_deg", "tracking_error_xy_m_s",
                     "tracking_error_z_m_s", "max_yaw_rate_rad_s", "tracking_time_s", "max_link_loss",
                     "setpoint_timeout_s", "contact_margin_m", "max_relative_speed_m_s", "max_late_ticks",
-                    "max_tick_late_s"}, set())
+                    "max_tick_late_s", "land_clearance_m"}, set())
     safety = Safety(r.number(sf, "warn_bound_ratio", "safety", default=0.8, positive=True),
                     r.number(sf, "hold_bound_ratio", "safety", default=0.9, positive=True),
                     r.number(sf, "land_bound_ratio", "safety", default=0.97, positive=True),
@@ -504,7 +505,8 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
                     r.number(sf, "contact_margin_m", "safety", default=0.1, nonneg=True),
                     r.number(sf, "max_relative_speed_m_s", "safety", default=0.2, positive=True),
                     r.integer(sf, "max_late_ticks", "safety", default=3, minimum=1),
-                    r.number(sf, "max_tick_late_s", "safety", default=0.25, positive=True))
+                    r.number(sf, "max_tick_late_s", "safety", default=0.25, positive=True),
+                    r.number(sf, "land_clearance_m", "safety", default=3.0, positive=True))
     if not safety.max_tilt_deg < 90:
         raise r.fail("safety.max_tilt_deg", f"must be < 90, got {safety.max_tilt_deg}")
     if not safety.max_link_loss < 1:

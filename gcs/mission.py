@@ -18,7 +18,12 @@ down, 4 otherwise; ``reattached: true`` in summary.json).
 
 Lost and faulty vehicles (see :mod:`gcs.supervisor`): every one makes the others hold, then all land.
 A vehicle that cannot fly (tilted, spinning, off its velocity command: a motor loss) is landed
-first while the others hold ``CLEAR_OF_FAULTY_M`` horizontally clear of it; then the others land.
+first while the others hold ``safety.land_clearance_m`` horizontally clear of it; then the others land.
+A vehicle we no longer hear (position older than ``LATE_POSITION_S`` when the hold begins, or one
+whose last report predates the hold and that goes quiet during it) may still fly its last formation
+setpoint: the others move with its predicted path until its own setpoint timeout stops it
+(:class:`Escort`), then hold at least ``land_clearance_m`` horizontally clear of where it stopped, and
+land only once they are clear (they come down vertically; it may hover there until its failsafe).
 Commands to the vehicles are retried at least ``MIN_RETRIES`` times with the ACK timeout in the
 vehicle's clock (:mod:`gcs.adapters`), so a lossy link does not fail a take-off or a landing.
 """
@@ -45,7 +50,7 @@ from gcs.loop import Pacer, goto_velocity, saturate, separate
 from gcs.rundir import RunDir, StatusLine
 from gcs.setpoint_timeout import SetpointTimeoutError, SetpointTimeouts
 from gcs.station import GroundStation, StartupError
-from gcs.supervisor import Level, Supervisor, VehicleHealth
+from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
 
 log = logging.getLogger("gcs.mission")
@@ -87,6 +92,7 @@ class ExitCode(enum.IntEnum):
 
 BRAKE_MAX_S = 3.0  # escort: the others brake for at most this long after a lost vehicle's predicted stop
 BRAKE_DONE_M_S = 0.1  # ... or until every one of them is this slow
+HOVER_SLACK_M = 0.2  # a vehicle holding within this of its clearance target counts as clear of a lost one
 
 
 @dataclass
@@ -99,6 +105,15 @@ class Escort:
     t_stop: float  # vehicle s: its setpoint timeout runs out (its last report + the timeout)
     start: np.ndarray  # (n, 3) positions at t_start
     lost: list[int]
+
+
+@dataclass(frozen=True)
+class LostVehicle:
+    """Where a vehicle we no longer hear is predicted to stop (its last setpoint, then its timeout)."""
+
+    velocity: np.ndarray  # ENU m/s it flies until t_stop
+    t_stop: float  # vehicle s
+    stop_enu: np.ndarray  # where it comes to rest: last report + velocity to t_stop + braking distance
 
 
 class MissionAbort(Exception):
@@ -159,6 +174,8 @@ class Mission:
         self.need_ekf: list[bool] = []
         self.summary: dict[str, Any] | None = None
         self.faulty = set()
+        self.lost: dict[int, LostVehicle] = {}  # vehicles we stopped hearing during a hold (index -> prediction)
+        self.t_hold: float | None = None  # vehicle s: the safe-state hold began
         self.setpoint_timeouts = SetpointTimeouts(scenario.safety.setpoint_timeout_s, self.opt.keep_setpoint_timeout,
                                                   self.event)
 
@@ -500,10 +517,12 @@ class Mission:
         if hold_s is not None and any(a.in_offboard(v) for v, a in airborne):
             self._enter(Phase.ABORT_HOLD, f"{reason}: holding {hold_s:g} s before landing")
             self.hold_positions = self.positions()
+            self.t_hold = self.vehicles[0].clock.now_s()
             self._escort = self._plan_escort()
             self.stream_mode = "hold"
             try:
                 await self.sleep_vehicle(hold_s)
+                await self._clear_of_lost_before_landing()
             except Exception as exc:
                 self.event(f"hold interrupted: {exc}")
         self.t_land = self.mission_time()
@@ -545,14 +564,12 @@ class Mission:
         self.event(f"disarmed: {down}" + (f"; NOT confirmed landed/disarmed: {up}" if up else ""))
         return not up
 
-    CLEAR_OF_FAULTY_M = 3.0  # while a vehicle that cannot fly comes down, the others hold this far from it
-
     async def _land_faulty_first(self, faulty: list[tuple[VehicleState, Autopilot]]) -> None:
         """A vehicle that cannot fly (motor loss) drifts while it comes down: land it first while the
-        others keep holding, pushed at least CLEAR_OF_FAULTY_M horizontally clear of it."""
+        others keep holding, pushed at least safety.land_clearance_m horizontally clear of it."""
         ids = [v.sysid for v, _ in faulty]
         self.event(f"vehicle(s) {ids} cannot fly: landing them first; the others hold at least "
-                   f"{self.CLEAR_OF_FAULTY_M:g} m clear of them")
+                   f"{self.scenario.safety.land_clearance_m:g} m clear of them")
         for (v, _), r in zip(faulty, await asyncio.gather(*[a.land(v) for v, a in faulty], return_exceptions=True),
                              strict=True):
             if isinstance(r, BaseException):
@@ -575,17 +592,9 @@ class Mission:
             return float(st.previous[sysid])
         return st.seconds
 
-    def _plan_escort(self) -> Escort | None:
-        """A vehicle we no longer hear keeps its last setpoint until its own timeout stops it (then its
-        autopilot brakes and holds). Its path is predicted from its last report; every vehicle (it too,
-        in case it still hears us) is commanded the same velocity until that timeout and then 0, so
-        the formation moves with it as one body and brakes like it: nobody holds in its way."""
-        ages = self.position_ages()
-        stale = self.scenario.safety.stale_telemetry_s
-        lost = [k for k, a in enumerate(ages) if a > stale / 2 and k not in self.faulty]
-        if not lost or len(lost) == len(self.vehicles):
-            return None
-        k = max(lost, key=lambda j: self.vehicles[j].position_t_s)
+    def _predict_lost(self, k: int) -> LostVehicle:
+        """A vehicle we no longer hear flies the command it had when it last reported until its own
+        setpoint timeout, then brakes at vehicles.brake_accel_m_s2 and holds."""
         v = self.vehicles[k]
         t_l = v.position_t_s
         vel = np.array(v.velocity_enu, dtype=float)
@@ -593,13 +602,39 @@ class Mission:
             if t_cmd <= t_l + 1e-6:  # the command it was flying when it last reported
                 vel = np.array(cmd[k], dtype=float)
                 break
-        timeout = self.setpoint_timeout_s(v.sysid)
-        t_stop = t_l + timeout
+        t_stop = t_l + self.setpoint_timeout_s(v.sysid)
+        last = np.full(3, np.nan) if v.position_enu is None else np.array(v.position_enu, dtype=float)
+        speed = float(np.linalg.norm(vel))
+        brake = vel * (speed / (2.0 * self.scenario.vehicles.brake_accel_m_s2))
+        stop = last + vel * (t_stop - t_l) + brake
+        return LostVehicle(vel, t_stop, stop)
+
+    def _plan_escort(self, reported_before: float | None = None) -> Escort | None:
+        """A vehicle we no longer hear keeps its last setpoint until its own timeout stops it (then its
+        autopilot brakes and holds). Its path is predicted from its last report; every vehicle (it too,
+        in case it still hears us) is commanded the same velocity until that timeout and then 0, so
+        the formation moves with it as one body and brakes like it: nobody holds in its way.
+
+        Lost: a position older than LATE_POSITION_S (a late position is where a silent vehicle shows
+        first); with ``reported_before``, only vehicles whose last report came before that time (during
+        a hold: a vehicle that last reported after the hold began has a hold setpoint, not a formation one).
+        """
+        ages = self.position_ages()
+        lost = [k for k, a in enumerate(ages) if a > LATE_POSITION_S and k not in self.faulty and k not in self.lost
+                and (reported_before is None or self.vehicles[k].position_t_s < reported_before)]
+        if not lost or len(lost) + len(self.lost) >= len(self.vehicles):
+            return None
+        for j in lost:
+            self.lost[j] = self._predict_lost(j)
+        k = max(lost, key=lambda j: self.vehicles[j].position_t_s)
+        v, pred = self.vehicles[k], self.lost[k]
         now = self.vehicles[0].clock.now_s()
-        self.event(f"vehicle {v.sysid} lost: predicted to fly {np.round(vel, 2).tolist()} m/s until t = "
-                   f"{t_stop - (self.t_engage or 0.0):.2f} s (its setpoint timeout {timeout:g} s "
-                   f"after its last report), then brake and hold; the others move with it")
-        return Escort(k, vel, now, t_stop, self.positions(), lost)
+        self.event(f"vehicle(s) {[self.vehicles[j].sysid for j in lost]} not heard for "
+                   f"{max(ages[j] for j in lost):.2f} s: vehicle {v.sysid} predicted to fly "
+                   f"{np.round(pred.velocity, 2).tolist()} m/s until t = {pred.t_stop - (self.t_engage or 0.0):.2f} s "
+                   f"(its setpoint timeout {self.setpoint_timeout_s(v.sysid):g} s after its last report), then brake "
+                   f"and hold at {np.round(pred.stop_enu, 2).tolist()}; the others move with it")
+        return Escort(k, pred.velocity, now, pred.t_stop, self.positions(), lost)
 
     def _escort_velocity(self, t: float, p: np.ndarray) -> np.ndarray:
         e = self._escort
@@ -612,38 +647,76 @@ class Mission:
             v[ok] += saturate(self.opt.hover_gain_per_s * (targets[ok] - p[ok]), 0.5)
             return v
         # braking: a plain 0 for everyone (their autopilots shape the stop as the lost one's does); then
-        # hold where each stopped
+        # hold where each stopped, clear of the lost one
         speeds = np.array([np.linalg.norm(self.vehicles[i].velocity_enu) for i in range(n) if i not in e.lost])
         if t < e.t_stop + BRAKE_MAX_S and (not len(speeds) or speeds.max() > BRAKE_DONE_M_S):
             return np.zeros((n, 3))
-        self.event(f"vehicle {self.vehicles[e.lost_vehicle].sysid}'s predicted stop passed: holding where stopped")
+        self.event(f"vehicle {self.vehicles[e.lost_vehicle].sysid}'s predicted stop passed: holding where stopped "
+                   "(clear of where it stopped)")
         self._escort = None
         self.hold_positions = p.copy()
         return goto_velocity(p, self._clear_of_faulty(self.hold_positions, p), self.opt.hover_gain_per_s,
                              self.opt.hover_speed_m_s)
 
+    def _avoid_points(self, p: np.ndarray) -> dict[int, np.ndarray]:
+        """Where the vehicles the others must keep clear of are: a faulty one where it is, a lost one
+        where it is when we hear it again, else where it is predicted to stop."""
+        ages = self.position_ages() if self.lost else []
+        out = {f: p[f] for f in self.faulty if np.all(np.isfinite(p[f]))}
+        for k, pred in self.lost.items():
+            if k not in out:
+                fresh = ages[k] <= LATE_POSITION_S and np.all(np.isfinite(p[k]))
+                out[k] = p[k] if fresh else pred.stop_enu
+        return out
+
     def _clear_of_faulty(self, targets: np.ndarray, p: np.ndarray) -> np.ndarray:
-        if not self.faulty:
+        avoid = self._avoid_points(p)
+        if not avoid:
             return targets
+        clear = self.scenario.safety.land_clearance_m
         out = targets.copy()
-        for f in self.faulty:
-            if not np.all(np.isfinite(p[f])):
-                continue
-            out[f] = p[f]  # never drive it: it is landing or out of control
+        for f, pf in avoid.items():
+            out[f] = pf  # never drive it: it is landing, out of control, or does not hear us
             for k in range(len(out)):
-                if k in self.faulty:
+                if k in avoid:
                     continue
-                d = out[k, :2] - p[f, :2]
+                d = out[k, :2] - pf[:2]
                 n = float(np.linalg.norm(d))
-                if n >= self.CLEAR_OF_FAULTY_M:
+                if n >= clear:
                     continue
                 if n < 1e-6:
-                    d = p[k, :2] - p[f, :2]
+                    d = p[k, :2] - pf[:2]
                     n = float(np.linalg.norm(d))
                     d, n = (d, n) if n > 1e-6 else (np.array([1.0, 0.0]), 1.0)
-                out[k, :2] = p[f, :2] + d / n * self.CLEAR_OF_FAULTY_M
-        movable = np.array([k not in self.faulty for k in range(len(out))])
+                out[k, :2] = pf[:2] + d / n * clear
+        movable = np.array([k not in avoid for k in range(len(out))])
         return separate(out, self.scenario.formation.d_low_m, movable)
+
+    async def _clear_of_lost_before_landing(self) -> None:
+        """The others come down vertically: with a lost vehicle possibly hovering where it stopped, they
+        land only once each is land_clearance_m horizontally clear of it (or after a bounded wait)."""
+        if not self.lost:
+            return
+        clear = self.scenario.safety.land_clearance_m
+        lost = set(self.lost)
+
+        def cleared() -> bool:
+            if self._escort is not None:
+                return False
+            p = self.positions()
+            avoid = self._avoid_points(p)
+            return all(float(np.linalg.norm(p[k, :2] - avoid[j][:2])) >= clear - HOVER_SLACK_M
+                       for j in lost for k in range(len(p)) if k not in avoid and np.all(np.isfinite(p[k])))
+
+        wait_s = BRAKE_MAX_S + self.setpoint_timeout_s(self.vehicles[0].sysid) + 2.0 * clear / self.opt.hover_speed_m_s
+        v = self.vehicles[0]
+        try:
+            await wait_until(v, cleared, wait_s, "clear of the lost vehicle(s)")
+            self.event(f"every vehicle {clear:g} m horizontally clear of lost vehicle(s) "
+                       f"{sorted(self.vehicles[j].sysid for j in lost)}: landing")
+        except VehicleTimeoutError:
+            self.event(f"not every vehicle clear of lost vehicle(s) {sorted(self.vehicles[j].sysid for j in lost)} "
+                       f"after {wait_s:.1f} s: landing anyway")
 
     # -- control tick -------------------------------------------------------------------------
     def positions(self, ahead_s: float = 0.0) -> np.ndarray:
@@ -724,6 +797,10 @@ class Mission:
                 self.run_dir.commands(tm, v_enu, u, out.human_weight)
         elif mode == "hover":
             v_enu = goto_velocity(p, self.hover_targets, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
+        elif mode == "hold" and self._escort is None and self.t_hold is not None and self.abort is not None and (
+                escort := self._plan_escort(reported_before=self.t_hold)) is not None:
+            self._escort = escort  # went quiet during the hold, last heard before it: it may fly a formation setpoint
+            v_enu = self._escort_velocity(t, p)
         elif mode == "hold" and self._escort is not None:
             v_enu = self._escort_velocity(t, p)
         elif mode == "hold" and self.hold_positions is not None:

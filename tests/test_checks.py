@@ -276,6 +276,17 @@ def test_d_low_below_contact_distance_fails() -> None:
     assert f.severity == "fail" and "d_c + m = 1 + 0.1 = 1.100 m" in f.detail
 
 
+def test_land_clearance_below_contact_distance_plus_uncertainty_fails() -> None:
+    """The others come down vertically land_clearance_m (horizontally) from a lost vehicle: minus u it must
+    keep the contact distance and the margin, like d_low."""
+    f = findings(scenario(safety__land_clearance_m=0.85))["contact_distance"]
+    assert f.severity == "fail"
+    assert "safety.land_clearance_m - u = 0.85 - 0.000 = 0.850 m < 0.900 m" in f.detail
+    assert "raise safety.land_clearance_m to >= 0.900 m" in f.detail
+    f = findings(scenario(safety__land_clearance_m=0.9))["contact_distance"]
+    assert f.severity == "pass" and f.values["land_clearance_margin_m"] == pytest.approx(0.0, abs=1e-9)
+
+
 def test_position_uncertainty_tightens_the_bounds() -> None:
     u = 3 * math.sqrt(2) * 0.05
     f = findings(scenario(vehicles__position_sigma_m=0.05))

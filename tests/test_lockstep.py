@@ -186,3 +186,55 @@ def test_hold_targets_are_pushed_apart_horizontally_and_the_fixed_one_stays():
     assert out[:, 2] == pytest.approx(t[:, 2])  # never pushed up or down
     a, b = np.triu_indices(4, 1)
     assert np.linalg.norm(out[a] - out[b], axis=1).min() >= 1.0 - 1e-6
+
+
+def _lost_mission(ages, reported_t, now=20.0, sigma_clear=3.0):
+    """A Mission stand-in with 3 vehicles in a row 2 m apart along east, all flying 1 m/s north."""
+    vel = np.array([0.0, 1.0, 0.0])
+    pos = np.array([[0.0, 0.0, 10.0], [2.0, 0.0, 10.0], [4.0, 0.0, 10.0]])
+    clock = SimpleNamespace(now_s=lambda: now)
+    vehicles = [SimpleNamespace(sysid=k + 1, velocity_enu=vel.copy(), position_enu=pos[k].copy(),
+                                position_t_s=reported_t[k], clock=clock) for k in range(3)]
+    events: list[str] = []
+    sc = SimpleNamespace(vehicles=SimpleNamespace(brake_accel_m_s2=2.5),
+                         safety=SimpleNamespace(land_clearance_m=sigma_clear), formation=SimpleNamespace(d_low_m=1.6))
+    m = SimpleNamespace(vehicles=vehicles, faulty=set(), lost={}, event=events.append, t_engage=0.0, scenario=sc,
+                        position_ages=lambda: list(ages), positions=lambda: pos.copy(),
+                        setpoint_timeout_s=lambda sysid: 1.1, _cmd_hist=[(reported_t[1], np.tile(vel, (3, 1)))])
+    m._predict_lost = lambda k: Mission._predict_lost(m, k)
+    m._avoid_points = lambda p: Mission._avoid_points(m, p)
+    return m, pos, events
+
+
+def test_a_late_position_when_the_hold_begins_is_escorted_and_the_others_land_clear_of_its_stop():
+    """A position 0.3 s old (past LATE_POSITION_S, short of the 0.5 s silence): its vehicle may fly its last
+    formation setpoint for the setpoint timeout; it is escorted, and the hold targets keep the others
+    land_clearance_m (horizontally) from where it is predicted to stop: last report + 1.1 s x 1 m/s + v^2/2a."""
+    from gcs.supervisor import LATE_POSITION_S
+
+    assert LATE_POSITION_S < 0.3 < 0.5
+    m, pos, events = _lost_mission([0.0, 0.3, 0.0], [20.0, 19.7, 20.0])
+    e = Mission._plan_escort(m)
+    assert e is not None and e.lost_vehicle == 1 and e.lost == [1]
+    assert e.velocity == pytest.approx([0.0, 1.0, 0.0]) and e.t_stop == pytest.approx(19.7 + 1.1)
+    stop = m.lost[1].stop_enu
+    assert stop == pytest.approx(pos[1] + [0.0, 1.1 + 1.0 / 5.0, 0.0])
+    assert "not heard for 0.30 s" in events[-1]
+    targets = Mission._clear_of_faulty(m, pos.copy(), pos)
+    for k in (0, 2):
+        assert float(np.linalg.norm(targets[k, :2] - stop[:2])) >= 3.0 - 1e-9
+    assert targets[1] == pytest.approx(stop)  # never driven: it may not hear us
+    # heard again (a fresh position): the others keep clear of where it is, not of the prediction
+    m.position_ages = lambda: [0.0, 0.05, 0.0]
+    assert Mission._avoid_points(m, pos)[1] == pytest.approx(pos[1])
+
+
+def test_during_a_hold_only_a_vehicle_last_heard_before_it_is_escorted():
+    m, _, _ = _lost_mission([0.0, 0.4, 0.0], [20.0, 19.6, 20.0])
+    assert Mission._plan_escort(m, reported_before=19.5) is None  # it heard the hold: its setpoint is a hold
+    assert m.lost == {}
+    e = Mission._plan_escort(m, reported_before=19.65)
+    assert e is not None and e.lost_vehicle == 1
+    # every vehicle late: no escort (nobody to move with), a plain hold
+    m2, _, _ = _lost_mission([0.4, 0.4, 0.4], [19.6, 19.6, 19.6])
+    assert Mission._plan_escort(m2) is None
