@@ -159,8 +159,11 @@ def _report(scenario, config: Path, out: Path, truth: Path, gcs_dir: Path, gcs_e
     gcs_summary = json.loads(gcs_summary_path.read_text())
     # engagement in the vehicles' clock: the simulator's truth log uses the same time base
     t_engage = gcs_summary.get("t_engage_vehicle_s")
-    if t_engage is None:
-        raise RuntimeError(f"{gcs_summary_path} has no t_engage_vehicle_s: the formation never engaged")
+    if t_engage is None:  # held and landed before engaging (a late ground station, a refused vehicle, ...)
+        n = len(_contacts(truth))
+        raise RuntimeError(f"the mission ended before the formation engaged: {gcs_summary.get('exit_reason')} "
+                           f"(ground station exit {gcs_exit}; {n} contact(s) in the truth log); "
+                           f"see {gcs_dir / 'events.log'}")
     traj = load_trajectory(truth / "trajectory.csv", scenario.n_vehicles)
     t_end = t_engage + float(gcs_summary["duration_s"])
     summary = summarize(traj, scenario, t_engage_s=t_engage, t_end_s=t_end, source="truth",

@@ -113,3 +113,21 @@ def test_demo_cli_bad_speedup() -> None:
     from formation.cli import main
 
     assert main(["demo", "--speedup", "0", "--quiet"]) == 2
+
+
+def test_a_mission_held_before_engaging_is_reported_with_its_reason(tmp_path):
+    """--free-run at a speed-up the machine cannot keep: the ground station holds and lands while hovering;
+    the demo says why and how many contacts the truth log has, instead of failing on a missing t = 0."""
+    import formation.demo as demo
+
+    gcs_dir, truth = tmp_path / "gcs", tmp_path / "truth"
+    gcs_dir.mkdir()
+    truth.mkdir()
+    (gcs_dir / "summary.json").write_text(json.dumps({"t_engage_vehicle_s": None,
+                                                      "exit_reason": "ground station late: a control tick came "
+                                                                     "0.430 s late"}))
+    (truth / "events.jsonl").write_text(json.dumps({"kind": "landed", "id": 0}) + "\n")
+    sc = load_scenario(ROOT / "configs" / "scenario1.yaml")
+    with pytest.raises(RuntimeError, match=r"ended before the formation engaged: ground station late: .*"
+                                           r"\(ground station exit 1; 0 contact\(s\) in the truth log\)"):
+        demo._report(sc, ROOT / "configs" / "scenario1.yaml", tmp_path, truth, gcs_dir, 1)
