@@ -99,7 +99,8 @@ def check_spec(scenario: Scenario) -> CheckSpec:
         radius=float(v.radius_m), sigma=float(v.position_sigma_m), brake_accel=float(v.brake_accel_m_s2),
         vehicle_max_speed=float(nv.vehicle_max_speed_m_s), contact_margin=float(sf.contact_margin_m),
         setpoint_timeout_s=float(sf.setpoint_timeout_s), stale_telemetry_s=float(sf.stale_telemetry_s),
-        max_relative_speed=float(sf.max_relative_speed_m_s), rate_hz=float(scenario.gcs.rate_hz))
+        max_relative_speed=float(sf.max_relative_speed_m_s), rate_hz=float(scenario.gcs.rate_hz),
+        land_clearance=float(sf.land_clearance_m))
 
 
 def check_scenario(scenario: Scenario) -> list[Finding]:

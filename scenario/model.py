@@ -133,6 +133,7 @@ class Safety:
     max_relative_speed_m_s: float = 0.2  # any two vehicles' commanded velocities differ by at most this
     max_late_ticks: int = 3  # this many control ticks in a row that each skipped one: hold
     max_tick_late_s: float = 0.25  # a control tick later than this (vehicle seconds) means hold
+    land_clearance_m: float = 3.0  # before landing, the others hold this far (horizontally) from a lost/faulty one
 
 
 @dataclass(frozen=True)
