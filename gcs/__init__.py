@@ -1,7 +1,6 @@
 """The ground station: the only place where MAVLink meets the control law (``formation gcs``).
 
 - ``links``      pymavlink-style URLs -> non-blocking asyncio transports, one MAVLink 2 codec per link
-- ``tlog``       every message in and out, pymavlink tlog format
 - ``vehicle``    per-vehicle state in the mission ENU frame, the vehicle's own clock
 - ``commands``   COMMAND_LONG with ACK matching, timeout, bounded retries, ``CommandError``
 - ``adapters``   one strategy per autopilot (ArduPilot, PX4): modes, arming, take-off, land, setpoints
@@ -11,7 +10,7 @@
 - ``supervisor`` bound ratio, pair distance, geofence, stale telemetry, mode -> warn / hold / land
 - ``loop``       control ticks paced by the vehicles' clock
 - ``mission``    the state machine, the control tick and the safe-state procedure
-- ``rundir``     run directory files and the live status line
+- ``status``     the live status line (the run directory of ``--out`` is :mod:`rundir`)
 - ``cli``        ``formation gcs`` arguments and exit codes
 
 Never imports ``sim``: vehicles are reached only through MAVLink bytes.

@@ -104,7 +104,9 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         from pathlib import Path
 
-        old = [n for n in ("telemetry.tlog", "summary.json", "trajectory.csv") if (Path(args.out) / n).exists()]
+        from rundir import SUMMARY_JSON, TELEMETRY_TLOG, TRAJECTORY
+
+        old = [n for n in (TELEMETRY_TLOG, SUMMARY_JSON, TRAJECTORY.name) if (Path(args.out) / n).exists()]
         if old:
             print(f"formation gcs: --out {args.out} already holds a run ({', '.join(old)}); "
                   "choose another directory (nothing is overwritten)", file=sys.stderr)
@@ -139,13 +141,14 @@ async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str 
     from gcs.commands import Commander
     from gcs.human import HumanInput
     from gcs.mission import Mission, MissionOptions
-    from gcs.rundir import RunDir, StatusLine
     from gcs.station import GroundStation
+    from gcs.status import StatusLine
     from gcs.vehicle import TangentPlane
+    from rundir import RunDirWriter
 
     o = scenario.origin
     h = scenario.human
-    run_dir = RunDir(out, scenario.path) if out else None
+    run_dir = RunDirWriter(out, scenario.path) if out else None
     human = HumanInput(scenario.vehicles.system_ids[0], h.max_speed_m_s, h.frame, h.timeout_s, h.deadband,
                        allowed_senders)
     station = GroundStation(scenario.vehicles.system_ids, TangentPlane(o.latitude_deg, o.longitude_deg, o.altitude_m),

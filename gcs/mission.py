@@ -42,11 +42,12 @@ from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapte
 from gcs.commands import CommandError
 from gcs.links import send_payload_rows
 from gcs.loop import Pacer, goto_velocity, saturate, separate
-from gcs.rundir import RunDir, StatusLine
 from gcs.setpoint_timeout import SetpointTimeoutError, SetpointTimeouts
 from gcs.station import GroundStation, StartupError
+from gcs.status import StatusLine
 from gcs.supervisor import Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
+from rundir import SUMMARY_JSON, TRAJECTORY, FigureSpec, RunDirWriter, load_trajectory, summarize, write_summary
 
 log = logging.getLogger("gcs.mission")
 
@@ -124,7 +125,7 @@ class MissionOptions:
 
 
 class Mission:
-    def __init__(self, scenario: Any, station: GroundStation, controller: Any, run_dir: RunDir | None = None,
+    def __init__(self, scenario: Any, station: GroundStation, controller: Any, run_dir: RunDirWriter | None = None,
                  options: MissionOptions | None = None, status: StatusLine | None = None) -> None:
         self.scenario = scenario
         self.station = station
@@ -720,7 +721,7 @@ class Mission:
                 self.human_input_s += dt
             v_enu = out.velocity_enu
             if self.run_dir is not None and self._log_trajectory:
-                self.run_dir.edges(tm, out)
+                self.run_dir.edges(tm, out.edge_i, out.edge_j, out.distance_m, out.error_m, out.rho_low_m, out.rho_up_m)
                 self.run_dir.commands(tm, v_enu, u, out.human_weight)
         elif mode == "hover":
             v_enu = goto_velocity(p, self.hover_targets, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
@@ -931,10 +932,9 @@ class Mission:
                        self.scenario.formation.feedforward, "note": "formation never engaged"}
         else:
             try:
-                from formation.metrics import load_trajectory, summarize
-                traj = load_trajectory(self.run_dir.path / "trajectory.csv", len(self.vehicles))
-                summary = summarize(traj, self.scenario, t_engage_s=0.0, t_end_s=self.t_land, source="estimate",
-                                    human_input_s=self.human_input_s)
+                traj = load_trajectory(self.run_dir.path / TRAJECTORY.name, len(self.vehicles))
+                summary = summarize(traj, _figure_spec(self.scenario), t_engage_s=0.0, t_end_s=self.t_land,
+                                    source="estimate", human_input_s=self.human_input_s)
             except (ValueError, OSError) as exc:
                 summary = {"mission_complete": False, "source": "estimate",
                            "feedforward": self.scenario.formation.feedforward, "note": f"no figures: {exc}"}
@@ -942,6 +942,19 @@ class Mission:
         rej = extra["rejected"]
         self.event("rejected input: " + ", ".join(f"{k} {v}" for k, v in rej.items() if k != "total")
                    + f" (total {rej['total']})")
-        from formation.metrics import write_summary
-        write_summary(self.run_dir.path / "summary.json", summary)
+        write_summary(self.run_dir.path / SUMMARY_JSON, summary)
         self.summary = summary
+
+
+def _figure_spec(scenario: Any) -> FigureSpec:
+    """What the summary.json figures need of the scenario, as arrays (the same as ``formation.metrics``
+    builds for the truth, so the ground station's figures compare with the simulator's)."""
+    f, nav, obstacles = scenario.formation, scenario.navigation, scenario.workspace.obstacles
+    return FigureSpec(
+        edge_i=np.array([e.i for e in f.edges], dtype=np.intp), edge_j=np.array([e.j for e in f.edges], dtype=np.intp),
+        d_star_m=np.array([e.distance_m for e in f.edges], dtype=float), d_low_m=f.d_low_m, d_up_m=f.d_up_m,
+        rho_inf_m=f.rho_inf_m, lambda_per_s=f.lambda_per_s,
+        obstacle_centers_m=np.array([o.center_m for o in obstacles], dtype=float).reshape(-1, 3),
+        obstacle_radii_m=np.array([o.radius_m for o in obstacles], dtype=float),
+        waypoints_m=np.array(nav.waypoints_m), waypoint_tolerance_m=nav.waypoint_tolerance_m,
+        feedforward=f.feedforward)

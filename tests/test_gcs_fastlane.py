@@ -18,8 +18,8 @@ from gcs.adapters import SETPOINT_MSG_ID, ArduPilot
 from gcs.commands import Commander
 from gcs.links import Link, after_receive, open_link, parse_url, send_payloads
 from gcs.station import GroundStation
-from gcs.tlog import TlogWriter
 from gcs.vehicle import TangentPlane, fleet_positions, fleet_yaws
+from rundir.tlog import TlogWriter
 
 PLANE = TangentPlane(47.0, 8.0, 400.0)
 

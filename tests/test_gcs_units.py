@@ -20,8 +20,8 @@ from gcs.human import HumanInput
 from gcs.links import LinkError, open_link, parse_url
 from gcs.loop import Pacer, goto_velocity
 from gcs.supervisor import Level, Supervisor, VehicleHealth
-from gcs.tlog import TlogWriter
 from gcs.vehicle import TangentPlane, VehicleClock, VehicleState
+from rundir.tlog import TlogWriter
 
 VEH = m2.MAVLink(None, srcSystem=7, srcComponent=1)
 

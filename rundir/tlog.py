@@ -1,6 +1,10 @@
 """Telemetry log in pymavlink's tlog format: per message an 8-byte big-endian microsecond wall-clock
 timestamp followed by the raw MAVLink bytes. ``mavutil.mavlink_connection("x.tlog")`` and
-MAVExplorer read it."""
+MAVExplorer read it.
+
+The ground station's ``telemetry.tlog`` (:data:`rundir.schema.TELEMETRY_TLOG`).
+May import: the standard library.
+"""
 
 from __future__ import annotations
 
