@@ -21,6 +21,7 @@ import sys
 import threading
 from typing import Any
 
+from rundir.schema import EVENTS_JSONL, TRAJECTORY
 from sim.impair import add_impairment_arguments, spec_from_args
 
 
@@ -37,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated seconds per wall-clock second (default 1; < 1 allowed)")
     parser.add_argument("--seed", type=int, default=0, help="seed for wind gusts and sensor noise")
     parser.add_argument("--log", metavar="DIR", default=None,
-                        help="write DIR/trajectory.csv and DIR/events.jsonl")
+                        help=f"write DIR/{TRAJECTORY.name} and DIR/{EVENTS_JSONL}")
     parser.add_argument("--out", metavar="URL", action="append", default=[],
                         help="also send every vehicle's packets to udpout:HOST:PORT (repeatable)")
     parser.add_argument("--vehicle-file", metavar="YAML", default=None,

@@ -24,8 +24,8 @@ sent to it last (and any other address that sent within ``PEER_TIMEOUT_WALL_S``,
 ``MAX_PEERS``, so two ground stations on one vehicle do not steal each other's link), and also sends
 everything to each ``outs`` address.
 
-Logs (``log_dir``): ``trajectory.csv`` (``t_s,id,x_m,y_m,z_m``, mission ENU, true state, every
-``1/log_rate_hz`` simulated seconds) and ``events.jsonl`` (``{"t_s", "id", "kind", "detail"}``).
+Logs (``log_dir``, :class:`rundir.TruthLogWriter`): trajectory.csv (mission ENU, true state, every
+``1/log_rate_hz`` simulated seconds) and events.jsonl; columns and keys in :mod:`rundir.schema`.
 Both are written with whole-line ``os.write`` calls, so a killed run leaves only complete rows.
 
 Receiving (:meth:`SimServer.handle_datagram`, the byte-level entry point): every UDP datagram is
@@ -48,9 +48,7 @@ gets one ``link_stats`` event (impairment counters, rejections, silent drops).
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import selectors
 import socket
 import sys
@@ -62,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from rundir import TruthLogWriter
 from sim.autopilot import AUTOPILOTS, Autopilot, TelemetryNoise, VehicleState
 from sim.faults import FaultRunner, scripted_faults
 from sim.fleet import Fleet
@@ -102,12 +101,6 @@ def _bad_data_kind(reason: str) -> str:
     if "incompat" in r:
         return "bad_header"
     return "parse_error"
-
-
-def _write_all(fd: int, data: bytes) -> None:
-    view = memoryview(data)
-    while view:
-        view = view[os.write(fd, view):]
 
 
 class SimError(RuntimeError):
@@ -237,9 +230,7 @@ class SimServer:
         self._sel: selectors.BaseSelector | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
-        self._traj_fd: int | None = None
-        self._events_fd: int | None = None
-        self._traj_lines: list[str] = []
+        self._truth: TruthLogWriter | None = None
         self._next_log_t = 0.0
         self._last_flush_wall = 0.0
         self._contacts: set[tuple[int, str]] = set()
@@ -289,14 +280,10 @@ class SimServer:
         self._sel = sel
         if self.log_dir is not None:
             try:
-                self.log_dir.mkdir(parents=True, exist_ok=True)
-                flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND
-                self._traj_fd = os.open(self.log_dir / "trajectory.csv", flags, 0o644)
-                self._events_fd = os.open(self.log_dir / "events.jsonl", flags, 0o644)
+                self._truth = TruthLogWriter(self.log_dir)
             except OSError as exc:
                 self._close_sockets()
                 raise SimError(f"cannot write logs in {self.log_dir}: {exc.strerror or exc}") from None
-            _write_all(self._traj_fd, b"t_s,id,x_m,y_m,z_m\n")
         self._opened = True
         if self.signing_at_boot:
             for i in range(self.n):
@@ -333,11 +320,9 @@ class SimServer:
         if self._opened:
             for i in range(self.n):
                 self._emit(i, "link_stats", self.link_stats(i))
-        self._flush_logs()
-        for fd in (self._traj_fd, self._events_fd):
-            if fd is not None:
-                os.close(fd)
-        self._traj_fd = self._events_fd = None
+        if self._truth is not None:
+            self._truth.close()
+            self._truth = None
         self._close_sockets()
 
     def _close_sockets(self) -> None:
@@ -604,17 +589,15 @@ class SimServer:
             ap.update(VehicleState(t, P[i], V[i], E[i], R[i], Q[i], L[i], M[i]))
             self._send(i)
         self._check_contacts(t)
-        if self._traj_fd is not None and t + 1e-9 >= self._next_log_t:
+        if self._truth is not None and t + 1e-9 >= self._next_log_t:
             enu = ned_to_enu(pos) + 0.0  # + 0.0 turns -0.0 into 0.0 for the CSV
-            ts = f"{t:.3f}"
-            self._traj_lines.extend(f"{ts},{i},{e[0]:.4f},{e[1]:.4f},{e[2]:.4f}\n"
-                                    for i, e in enumerate(enu.tolist()))
+            self._truth.positions(t, enu.tolist())
             self._next_log_t += self.log_interval_s
             if self._next_log_t <= t:
                 self._next_log_t = t + self.log_interval_s
             now = time.monotonic()
             if now - self._last_flush_wall >= LOG_FLUSH_WALL_S:
-                self._flush_logs()
+                self._truth.flush()
                 self._last_flush_wall = now
 
     def _send(self, i: int) -> None:
@@ -680,8 +663,8 @@ class SimServer:
         ev = {"t_s": round(self.fleet.t_s, 3), "id": i, "kind": kind, "detail": detail}
         if len(self.events) < MAX_EVENTS_KEPT:
             self.events.append(ev)
-        if self._events_fd is not None:
-            _write_all(self._events_fd, (json.dumps(ev, default=str) + "\n").encode())
+        if self._truth is not None:
+            self._truth.event(ev)
         if not self.quiet and kind in ("ground_impact", "contact"):
             print(f"formation sim: t={ev['t_s']:.2f}s vehicle {i}: {kind} {detail}", file=sys.stderr)
 
@@ -694,11 +677,6 @@ class SimServer:
         for i, what in sorted(self._contacts - now):
             self._emit(i, "contact_end", what)
         self._contacts = now
-
-    def _flush_logs(self) -> None:
-        if self._traj_fd is not None and self._traj_lines:
-            _write_all(self._traj_fd, "".join(self._traj_lines).encode())
-            self._traj_lines = []
 
     # ------------------------------------------------------------------ for humans
     def table(self) -> str:
