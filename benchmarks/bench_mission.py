@@ -25,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from rundir import SUMMARY_JSON
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "configs" / "scenario1.yaml"
 DEMO_BASE_PORT = 31000  # vehicles 31000.., joystick port below
@@ -65,7 +67,7 @@ def simulate(repeats: int) -> dict:
             if code != 0:
                 return {"area": "mission", "kind": "simulate", "error": f"exit {code}: {tail.strip()}"}
             walls.append(wall)
-            summary = json.loads((out / "summary.json").read_text())
+            summary = json.loads((out / SUMMARY_JSON).read_text())
     sim_s = summary.get("duration_s")
     med = statistics.median(walls)
     return {"area": "mission", "kind": "simulate", "command": "formation simulate configs/scenario1.yaml "
@@ -82,7 +84,7 @@ def demo_once(speedup: float, timeout_s: float) -> dict:
                                   "--base-port", str(DEMO_BASE_PORT), "--joystick-port", str(DEMO_JOYSTICK_PORT),
                                   "--quiet"]
         code, wall, tail = _run(cmd, timeout_s)
-        path = out / "summary.json"
+        path = out / SUMMARY_JSON
         summary = json.loads(path.read_text()) if path.exists() else None
     return {"speedup": speedup, "exit": code, "wall_s": wall, "summary": summary, "tail": tail.strip()}
 

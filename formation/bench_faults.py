@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from rundir import EVENTS_JSONL, EVENTS_LOG, SCENARIO_YAML, SUMMARY_JSON, TELEMETRY_TLOG, TRAJECTORY
+
 FORMATION = str(Path(sys.executable).with_name("formation"))
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "configs" / "scenario1.yaml"
@@ -242,9 +244,9 @@ def _stall_figures(res: Result, g_dir: Path, traj: Any, events: list[dict], sc: 
     bound = next(f for f in physical_findings(sc) if f.name == "blind_flight_gcs_lost").values
     d["blind_flight_bound_m"] = bound.get("drift_m")
     d["blind_flight_spacing_m"] = bound.get("spacing_m")
-    if "stall_wall_s" not in d or t_engage is None or not (g_dir / "telemetry.tlog").exists():
+    if "stall_wall_s" not in d or t_engage is None or not (g_dir / TELEMETRY_TLOG).exists():
         return
-    stamps = _setpoint_stamps(g_dir / "telemetry.tlog")
+    stamps = _setpoint_stamps(g_dir / TELEMETRY_TLOG)
     # engaged up to just past the abort (no setpoints while landing: that gap is not the stall)
     end = t_engage + (t_abort if t_abort is not None else float("inf")) + 0.5
     stamps = stamps[(stamps >= t_engage) & (stamps <= end)]
@@ -273,12 +275,13 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
     simulator's clock waits for a silent ground station, so a stopped one would stop the vehicles' time
     too and the vehicles would never fly blind. Free-running, its vehicle-time stall is wall x speed-up."""
     from formation.config import load_scenario
-    from formation.metrics import load_trajectory, summarize
+    from formation.metrics import summarize
+    from rundir import load_trajectory, read_events
 
     if case.stall_gcs_extra_s is not None:
         lockstep = False
     work.mkdir(parents=True, exist_ok=True)
-    sc_path = write_scenario(work / "scenario.yaml", case.faults)
+    sc_path = write_scenario(work / SCENARIO_YAML, case.faults)
     sc = load_scenario(sc_path)
     res = Result(case.name)
     res.details["lockstep"] = lockstep
@@ -313,7 +316,7 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
         if intruder is not None:
             intruder.start()
         if case.kill_gcs:
-            _wait_text(work / "G" / "events.log", "waypoint 1/3 reached", timeout_s, gcs)
+            _wait_text(work / "G" / EVENTS_LOG, "waypoint 1/3 reached", timeout_s, gcs)
             os.kill(gcs.pid, signal.SIGKILL)
             gcs.wait(10)
             res.details["killed_at_wall"] = time.time()
@@ -323,7 +326,7 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
             gcs_procs.append(gcs)
         elif case.stall_gcs_extra_s is not None:
             stall_s = sc.safety.setpoint_timeout_s + case.stall_gcs_extra_s  # vehicle seconds
-            res.details.update(_stall_gcs(gcs, work / "G" / "events.log", case.stall_at, stall_s, speedup,
+            res.details.update(_stall_gcs(gcs, work / "G" / EVENTS_LOG, case.stall_at, stall_s, speedup,
                                           timeout_s))
         try:
             res.gcs_code = gcs.wait(timeout_s)
@@ -339,16 +342,16 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
         sim_out.close()
     # -- figures from the truth ------------------------------------------------------------------
     g_dir = work / "G"
-    summary = json.loads((g_dir / "summary.json").read_text()) if (g_dir / "summary.json").exists() else {}
-    events_log = (g_dir / "events.log").read_text() if (g_dir / "events.log").exists() else ""
+    summary = json.loads((g_dir / SUMMARY_JSON).read_text()) if (g_dir / SUMMARY_JSON).exists() else {}
+    events_log = (g_dir / EVENTS_LOG).read_text() if (g_dir / EVENTS_LOG).exists() else ""
     res.exit_reason = summary.get("exit_reason", "")
     res.rejected_gcs = int(summary.get("rejected", {}).get("total", 0))
-    if case.kill_gcs and (work / "G2" / "summary.json").exists():
-        s2 = json.loads((work / "G2" / "summary.json").read_text())
+    if case.kill_gcs and (work / "G2" / SUMMARY_JSON).exists():
+        s2 = json.loads((work / "G2" / SUMMARY_JSON).read_text())
         res.details["second"] = {"exit_reason": s2.get("exit_reason"), "reattached": s2.get("reattached")}
         res.rejected_gcs += int(s2.get("rejected", {}).get("total", 0))
         res.exit_reason = s2.get("exit_reason", "")
-    events = [json.loads(line) for line in (work / "T" / "events.jsonl").read_text().splitlines() if line]
+    events = read_events(work / "T" / EVENTS_JSONL)
     res.contacts = sum(e["kind"] in ("contact", "ground_impact") for e in events)
     for e in events:
         if e["kind"] == "link_stats":
@@ -357,7 +360,7 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
                                  for k in sorted({e["kind"] for e in events})}
     res.details["setpoint_timeout_ids"] = sorted({e["id"] for e in events if e["kind"] == "setpoint_timeout"})
     res.details["disarmed_ids"] = sorted({e["id"] for e in events if e["kind"] == "disarmed"})
-    traj = load_trajectory(work / "T" / "trajectory.csv", 5)
+    traj = load_trajectory(work / "T" / TRAJECTORY.name, 5)
     res.details["traj"] = traj
     p = traj.positions_m
     a, b = np.triu_indices(5, 1)
@@ -371,7 +374,7 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
     if case.stall_gcs_extra_s is not None:
         _stall_figures(res, g_dir, traj, events, sc, te, abort_t)
     if case.kill_gcs:  # the killed ground station wrote no summary: its tlog tells when it stopped
-        res.details["last_setpoint_s"] = _last_setpoint_vehicle_s(g_dir / "telemetry.tlog")
+        res.details["last_setpoint_s"] = _last_setpoint_vehicle_s(g_dir / TELEMETRY_TLOG)
     if te is not None:
         tl = summary.get("t_land_s")
         end = abort_t if abort_t is not None else tl

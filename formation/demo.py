@@ -23,7 +23,20 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+from rundir import (
+    COMMANDS,
+    DEMO_GCS_DIR,
+    DEMO_GCS_LOG,
+    DEMO_JOYSTICK_LOG,
+    DEMO_SIM_LOG,
+    DEMO_TRUTH_DIR,
+    EDGES,
+    EVENTS_JSONL,
+    REPORT_HTML,
+    SCENARIO_YAML,
+    SUMMARY_JSON,
+    TRAJECTORY,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = {"1": "scenario1.yaml", "2": "scenario2.yaml"}
@@ -83,7 +96,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} already holds files: give a new or empty --out directory (nothing is overwritten)")
     out.mkdir(parents=True, exist_ok=True)
-    truth, gcs_dir = out / "truth", out / "gcs"
+    truth, gcs_dir = out / DEMO_TRUTH_DIR, out / DEMO_GCS_DIR
     cmd = _formation_cmd()
     n = scenario.n_vehicles
     links = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
@@ -93,7 +106,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     procs: list[tuple[str, subprocess.Popen]] = []
     logs = []
     try:
-        sim_log = open(out / "sim.log", "w")  # noqa: SIM115 - closed in finally
+        sim_log = open(out / DEMO_SIM_LOG, "w")  # noqa: SIM115 - closed in finally
         logs.append(sim_log)
         sim = subprocess.Popen(cmd + ["sim", "--count", str(n), "--world", str(config), "--autopilot", autopilot,
                                       "--speedup", str(speedup), "--base-port", str(base_port), "--log", str(truth),
@@ -101,13 +114,13 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
                                stdout=sim_log, stderr=subprocess.STDOUT, env=env)
         procs.append(("simulator", sim))
         if scenario.human.profile:
-            js_log = open(out / "joystick.log", "w")  # noqa: SIM115
+            js_log = open(out / DEMO_JOYSTICK_LOG, "w")  # noqa: SIM115
             logs.append(js_log)
             js = subprocess.Popen(cmd + ["joystick", "--script", str(config), "--clock", "gcs",
                                          "--to", f"udpout:127.0.0.1:{joystick_port}"],
                                   stdout=js_log, stderr=subprocess.STDOUT, env=env)
             procs.append(("joystick", js))
-        gcs_log = open(out / "gcs.log", "w")  # noqa: SIM115
+        gcs_log = open(out / DEMO_GCS_LOG, "w")  # noqa: SIM115
         logs.append(gcs_log)
         gcs_args = cmd + ["gcs", str(config), "--autopilot", autopilot, "--out", str(gcs_dir),
                           "--joystick", f"udpin:127.0.0.1:{joystick_port}", *(["--lockstep"] if lockstep else [])]
@@ -120,12 +133,12 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
         while gcs.poll() is None:
             el = time.monotonic() - t0
             if el > timeout_s:
-                raise TimeoutError(f"the mission did not end within {timeout_s:.0f} s (wall); see {out / 'gcs.log'}")
+                raise TimeoutError(f"the mission did not end within {timeout_s:.0f} s (wall); see {out / DEMO_GCS_LOG}")
             for name, p in procs:
                 if name == "simulator" and p.poll() is not None:
-                    raise RuntimeError(f"the simulator exited with code {p.returncode}; see {out / 'sim.log'}")
+                    raise RuntimeError(f"the simulator exited with code {p.returncode}; see {out / DEMO_SIM_LOG}")
             if progress:
-                line = _last_line(out / "gcs.log")
+                line = _last_line(out / DEMO_GCS_LOG)
                 if line != last_line:
                     print(f"[{el:5.0f} s] {line}", file=sys.stderr, flush=True)
                     last_line = line
@@ -150,18 +163,19 @@ def _last_line(path: Path) -> str:
 
 
 def _report(scenario, config: Path, out: Path, truth: Path, gcs_dir: Path, gcs_exit: int) -> DemoResult:
-    from formation.metrics import load_trajectory, summarize, write_summary
+    from formation.metrics import summarize
     from formation.report import write_plots, write_report_html
+    from rundir import load_trajectory, write_summary
 
-    gcs_summary_path = gcs_dir / "summary.json"
+    gcs_summary_path = gcs_dir / SUMMARY_JSON
     if not gcs_summary_path.exists():
-        raise RuntimeError(f"the ground station wrote no summary (exit {gcs_exit}); see {out / 'gcs.log'}")
+        raise RuntimeError(f"the ground station wrote no summary (exit {gcs_exit}); see {out / DEMO_GCS_LOG}")
     gcs_summary = json.loads(gcs_summary_path.read_text())
     # engagement in the vehicles' clock: the simulator's truth log uses the same time base
     t_engage = gcs_summary.get("t_engage_vehicle_s")
     if t_engage is None:
         raise RuntimeError(f"{gcs_summary_path} has no t_engage_vehicle_s: the formation never engaged")
-    traj = load_trajectory(truth / "trajectory.csv", scenario.n_vehicles)
+    traj = load_trajectory(truth / TRAJECTORY.name, scenario.n_vehicles)
     t_end = t_engage + float(gcs_summary["duration_s"])
     summary = summarize(traj, scenario, t_engage_s=t_engage, t_end_s=t_end, source="truth",
                         human_input_s=float(gcs_summary.get("human_input_s", 0.0)))
@@ -169,51 +183,37 @@ def _report(scenario, config: Path, out: Path, truth: Path, gcs_dir: Path, gcs_e
     summary["contacts"] = len(contacts)
     summary["gcs_exit_code"] = gcs_exit
     summary["autopilot"] = gcs_summary.get("autopilot")
-    write_summary(out / "summary.json", summary)
+    write_summary(out / SUMMARY_JSON, summary)
     _write_truth_run(scenario, traj, t_engage, t_end, out)
-    if (gcs_dir / "commands.csv").exists():
-        shutil.copyfile(gcs_dir / "commands.csv", out / "commands.csv")
-    shutil.copyfile(config, out / "scenario.yaml")
+    if (gcs_dir / COMMANDS.name).exists():
+        shutil.copyfile(gcs_dir / COMMANDS.name, out / COMMANDS.name)
+    shutil.copyfile(config, out / SCENARIO_YAML)
     write_plots(out)
     write_report_html(out, title=f"formation demo: {scenario.name}")
     return DemoResult(out, summary, gcs_exit, contacts)
 
 
 def _contacts(truth: Path) -> list[dict]:
-    path = truth / "events.jsonl"
+    from rundir import read_events
+
+    path = truth / EVENTS_JSONL
     if not path.exists():
         return []
-    out = []
-    for line in path.read_text().splitlines():
-        if line.strip():
-            ev = json.loads(line)
-            if "contact" in str(ev.get("kind", "")) or "crash" in str(ev.get("kind", "")):
-                out.append(ev)
-    return out
+    return [ev for ev in read_events(path)
+            if "contact" in str(ev.get("kind", "")) or "crash" in str(ev.get("kind", ""))]
 
 
 def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -> None:
     """trajectory.csv and edges.csv of the engaged window in mission time (t = 0 at engagement)."""
-    from formation.build import edge_arrays
+    from formation.metrics import figure_spec
+    from rundir import edge_series, write_edges_csv, write_trajectory_csv
 
     sel = (traj.t_s >= t_engage) & (traj.t_s <= t_end)
     t = traj.t_s[sel] - t_engage
     p = traj.positions_m[sel]
-    n = p.shape[1]
-    rows = np.column_stack([np.repeat(t, n), np.tile(np.arange(n), len(t)), p.reshape(-1, 3)])
-    np.savetxt(out / "trajectory.csv", rows, delimiter=",", header="t_s,id,x_m,y_m,z_m", comments="",
-               fmt=["%.3f", "%d", "%.4f", "%.4f", "%.4f"])
-    f = scenario.formation
-    i, j, d = edge_arrays(scenario)
-    dist = np.linalg.norm(p[:, i] - p[:, j], axis=-1)
-    decay = np.exp(-f.lambda_per_s * t)[:, None]
-    rl = (d - f.d_low_m - f.rho_inf_m) * decay + f.rho_inf_m
-    ru = (f.d_up_m - d - f.rho_inf_m) * decay + f.rho_inf_m
-    m = len(i)
-    rows = np.column_stack([np.repeat(t, m), np.tile(i, len(t)), np.tile(j, len(t)), dist.ravel(),
-                            (dist - d).ravel(), rl.ravel(), ru.ravel()])
-    np.savetxt(out / "edges.csv", rows, delimiter=",", header="t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m",
-               comments="", fmt=["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f"])
+    write_trajectory_csv(out / TRAJECTORY.name, t, p)
+    spec = figure_spec(scenario)
+    write_edges_csv(out / EDGES.name, t, spec.edge_i, spec.edge_j, *edge_series(t, p, spec))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -236,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     s = result.summary
     reached = ", ".join("-" if x is None else f"{x:.1f} s" for x in s["waypoints_reached_s"])
-    print(f"report: {(result.out_dir / 'report.html').resolve()}")
+    print(f"report: {(result.out_dir / REPORT_HTML).resolve()}")
     print(f"mission complete: {s['mission_complete']}   waypoints reached at: {reached}")
     print(f"max bound ratio {s['max_bound_ratio']:.3f}   min pair distance {s['min_pair_distance_m']:.2f} m   "
           f"min obstacle clearance {s['min_obstacle_clearance_m']:.2f} m   final edge error "

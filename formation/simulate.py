@@ -19,7 +19,19 @@ import numpy as np
 
 from formation.build import controller_from_scenario, edge_arrays, human_velocity_at
 from formation.config import ConfigError, Scenario, load_scenario
-from formation.metrics import Trajectory, summarize, write_summary
+from formation.metrics import summarize
+from rundir import (
+    COMMANDS,
+    EDGES,
+    SCENARIO_YAML,
+    SUMMARY_JSON,
+    TRAJECTORY,
+    Trajectory,
+    write_commands_csv,
+    write_edges_csv,
+    write_summary,
+    write_trajectory_csv,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -168,8 +180,8 @@ def run_simulation(scenario: Scenario, out_dir: Path, model: str = "kinematic", 
     summary["model"] = model
     summary["control_rate_hz"] = scenario.simulation.rate_hz
     _write_csvs(out_dir, scenario, log)
-    write_summary(out_dir / "summary.json", summary)
-    shutil.copyfile(scenario.path, out_dir / "scenario.yaml")
+    write_summary(out_dir / SUMMARY_JSON, summary)
+    shutil.copyfile(scenario.path, out_dir / SCENARIO_YAML)
     if plots:
         from formation.report import write_plots
 
@@ -196,31 +208,12 @@ def _progress(total: float, label: str, enabled: bool):
 
 
 def _write_csvs(out: Path, scenario: Scenario, log: RunLog) -> None:
-    n = scenario.n_vehicles
     t = np.array(log.t)
-    pos = np.array(log.positions)  # (T, n, 3)
-    ids = np.tile(np.arange(n), len(t))
-    tt = np.repeat(t, n)
-    flat = pos.reshape(-1, 3)
-    _write(out / "trajectory.csv", "t_s,id,x_m,y_m,z_m",
-           np.column_stack([tt, ids, flat]), ["%.3f", "%d", "%.4f", "%.4f", "%.4f"])
-    cmd = np.array(log.commands).reshape(-1, 3)
-    hu = np.repeat(np.array(log.human_u), n, axis=0)
-    hr = np.repeat(np.array(log.human_r), n)
-    _write(out / "commands.csv", "t_s,id,vx_m_s,vy_m_s,vz_m_s,human_x_m_s,human_y_m_s,human_z_m_s,human_weight",
-           np.column_stack([tt, ids, cmd, hu, hr]), ["%.3f", "%d"] + ["%.4f"] * 6 + ["%.4f"])
+    write_trajectory_csv(out / TRAJECTORY.name, t, np.array(log.positions))
+    write_commands_csv(out / COMMANDS.name, t, np.array(log.commands), np.array(log.human_u), np.array(log.human_r))
     i, j, _ = edge_arrays(scenario)
-    m = len(i)
-    te = np.repeat(t, m)
-    _write(out / "edges.csv", "t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m",
-           np.column_stack([te, np.tile(i, len(t)), np.tile(j, len(t)), np.array(log.edge_dist).ravel(),
-                            np.array(log.edge_err).ravel(), np.array(log.rho_low).ravel(),
-                            np.array(log.rho_up).ravel()]),
-           ["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f"])
-
-
-def _write(path: Path, header: str, rows: np.ndarray, fmt: list[str]) -> None:
-    np.savetxt(path, rows, delimiter=",", header=header, comments="", fmt=fmt)
+    write_edges_csv(out / EDGES.name, t, i, j, np.array(log.edge_dist), np.array(log.edge_err),
+                    np.array(log.rho_low), np.array(log.rho_up))
 
 
 def run(args: argparse.Namespace) -> int:

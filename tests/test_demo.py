@@ -16,7 +16,7 @@ from side_by_side import Runs, wanted
 from control.ppc import distance_uncertainty
 from formation.config import load_scenario
 from formation.demo import DemoResult, _contacts, run_demo
-from formation.metrics import load_trajectory
+from rundir import load_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATION = str(Path(sys.executable).with_name("formation"))

@@ -21,7 +21,8 @@ from side_by_side import Runs, wanted
 
 from control.ppc import distance_uncertainty
 from formation.config import load_scenario
-from formation.metrics import load_trajectory, summarize
+from formation.metrics import summarize
+from rundir import load_trajectory
 
 pytestmark = pytest.mark.slow
 

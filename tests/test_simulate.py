@@ -10,8 +10,8 @@ import pytest
 
 from formation.cli import main
 from formation.config import load_scenario
-from formation.metrics import load_trajectory
 from formation.simulate import run_simulation
+from rundir import load_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 
