@@ -1,0 +1,77 @@
+"""``formation report``: plots of a run directory in the style of the paper's figures 5-19, and an
+offline HTML report.
+
+A run directory (from ``formation simulate``, ``formation gcs --out`` or the demo) holds
+``trajectory.csv``, ``edges.csv``, ``commands.csv``, ``summary.json`` and ``scenario.yaml``
+(:mod:`rundir.schema`). Only ``trajectory.csv`` is required: every other file that is missing removes
+the plots (or the decorations: obstacles, waypoints) that need it, and the report says so.
+
+- :mod:`formation.report.reading`   the run directory to arrays (:func:`load_run`, :class:`RunData`)
+- :mod:`formation.report.plotting`  the matplotlib figures (:func:`write_plots`)
+- :mod:`formation.report.page`      the HTML page (:func:`write_report_html`)
+
+This package keeps the public entry points: the CLI (:func:`add_arguments`, :func:`run`) and what
+``formation simulate`` and ``formation demo`` call (:func:`write_plots`, :func:`write_report_html`).
+May import: its submodules, ``rundir``, ``formation.config``, the standard library.
+
+    formation report runs/2026-01-01T00-00 --html
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from formation.config import ConfigError
+from formation.report.page import PLOTS, write_report_html
+from formation.report.plotting import (
+    envelope_indices,
+    plot_commands,
+    plot_edge_errors,
+    plot_human,
+    plot_leader_vs_centroid,
+    plot_paths_3d,
+    plot_snapshots,
+    snapshot_indices,
+    write_plots,
+)
+from formation.report.reading import RunData, load_run
+from rundir import COMMANDS, EDGES, REPORT_HTML, TRAJECTORY, RunDataError, read_csv
+
+__all__ = [
+    "PLOTS", "RunData", "RunDataError", "add_arguments", "envelope_indices", "load_run", "plot_commands",
+    "plot_edge_errors", "plot_human", "plot_leader_vs_centroid", "plot_paths_3d", "plot_snapshots", "read_csv",
+    "run", "snapshot_indices", "write_plots", "write_report_html",
+]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run_dir", metavar="DIR", type=Path,
+                        help=f"run directory with {TRAJECTORY.name} (and {EDGES.name}, {COMMANDS.name}, ...)")
+    parser.add_argument("--html", action="store_true", help=f"also write DIR/{REPORT_HTML} showing every plot")
+    parser.add_argument("--title", default=None, help="title of the HTML report")
+
+
+def run(args: argparse.Namespace) -> int:
+    d: Path = args.run_dir
+    if not (d / TRAJECTORY.name).is_file():
+        what = "does not exist" if not d.exists() else f"has no {TRAJECTORY.name} (not a run directory)"
+        print(f"formation report: {d} {what}", file=sys.stderr)
+        return 2
+    start = time.monotonic()
+    notes: list[str] = []
+    try:
+        written = write_plots(d, notes=notes)
+        if args.html:
+            written.append(write_report_html(d, args.title))
+    except (RunDataError, ConfigError) as exc:
+        print(f"formation report: {exc}", file=sys.stderr)
+        return 2
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    for p in written:
+        print(p)
+    print(f"{len(written)} files in {time.monotonic() - start:.1f} s", file=sys.stderr)
+    return 0
