@@ -40,7 +40,8 @@ class Trajectory:
 
 
 def load_trajectory(path: str | Path, n: int | None = None) -> Trajectory:
-    """Read ``t_s,id,x_m,y_m,z_m``; keeps only the times at which every vehicle has a row.
+    """Read a trajectory.csv (:data:`rundir.schema.TRAJECTORY`); keeps only the times at which every
+    vehicle has a row.
 
     ``n`` vehicles (default: the largest id + 1). Raises ValueError naming the file.
     """
