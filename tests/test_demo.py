@@ -15,7 +15,7 @@ from side_by_side import Runs, wanted
 
 from control.ppc import distance_uncertainty
 from formation.demo import DemoResult, _contacts, run_demo
-from formation.metrics import load_trajectory
+from rundir import load_trajectory
 from scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

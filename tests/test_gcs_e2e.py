@@ -20,7 +20,8 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 from side_by_side import Runs, wanted
 
 from control.ppc import distance_uncertainty
-from formation.metrics import load_trajectory, summarize
+from formation.metrics import summarize
+from rundir import load_trajectory
 from scenario import load_scenario
 
 pytestmark = pytest.mark.slow

@@ -20,12 +20,12 @@ from gcs.human import HumanInput
 from gcs.links import open_link
 from gcs.loop import Pacer, goto_velocity
 from gcs.supervisor import Level, Supervisor, VehicleHealth
-from gcs.tlog import TlogWriter
 from gcs.vehicle import VehicleClock, VehicleState
 from mavio.errors import LinkError
 from mavio.geo import TangentPlane
 from mavio.signing import signing_timestamp
 from mavio.urls import parse_url
+from rundir.tlog import TlogWriter
 
 VEH = m2.MAVLink(None, srcSystem=7, srcComponent=1)
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from formation.cli import main
-from formation.metrics import load_trajectory
 from formation.simulate import run_simulation
+from rundir import load_trajectory
 from scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
