@@ -1,0 +1,60 @@
+"""The autopilot's small owned parts on their own: land detector, battery, stream scheduler, enums."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as m2
+
+from sim.autopilot.battery import BATTERY_CAPACITY_MAH, Battery, motor_current_a
+from sim.autopilot.common import Behaviour, Phase, SetpointKind, VehicleState
+from sim.autopilot.land_detector import LandDetector, LandedState, LandEvent, landed_state
+
+
+def state(z: float, vz: float = 0.0, landed: bool = False) -> VehicleState:
+    return VehicleState(0.0, [0.0, 0.0, z], [0.0, 0.0, vz], [0.0] * 3, [0.0] * 3, [1.0, 0.0, 0.0, 0.0], landed, 0.0)
+
+
+def test_land_detector_needs_armed_to_fly_and_detect_s_on_the_ground_to_land():
+    d = LandDetector(0.5, 0.0)
+    assert d.update(state(-1.0), 0.0, armed=False, in_air=False) == ()  # disarmed and falling: not "in the air"
+    assert d.update(state(-1.0), 0.1, armed=True, in_air=False) == (LandEvent.AIRBORNE,)
+    assert d.update(state(-0.5), 0.2, armed=True, in_air=True) == ()
+    assert d.update(state(0.0, landed=True), 1.0, armed=True, in_air=True) == (LandEvent.TOUCHDOWN,)
+    assert d.update(state(0.0, landed=True), 1.4, armed=True, in_air=True) == ()
+    assert d.update(state(0.0, landed=True), 1.5, armed=True, in_air=True) == (LandEvent.LANDED,)
+    # slow within the band above the floor counts as ground contact, fast does not
+    d = LandDetector(0.0, 0.0)
+    assert d.update(state(-0.5), 0.0, armed=True, in_air=True) == ()
+    assert d.update(state(-0.04, vz=0.1), 0.1, armed=True, in_air=True) == (LandEvent.TOUCHDOWN, LandEvent.LANDED)
+    assert d.update(state(-0.5), 0.2, armed=True, in_air=True) == ()
+    assert d.update(state(-0.04, vz=1.0), 0.3, armed=True, in_air=True) == ()
+
+
+def test_landed_state_values_are_the_wire_values():
+    assert [int(v) for v in (LandedState.ON_GROUND, LandedState.IN_AIR, LandedState.TAKEOFF, LandedState.LANDING)] \
+        == [m2.MAV_LANDED_STATE_ON_GROUND, m2.MAV_LANDED_STATE_IN_AIR, m2.MAV_LANDED_STATE_TAKEOFF,
+            m2.MAV_LANDED_STATE_LANDING]
+    assert landed_state(False, Phase.TAKEOFF) == m2.MAV_LANDED_STATE_ON_GROUND
+    assert landed_state(True, Phase.TAKEOFF) == m2.MAV_LANDED_STATE_TAKEOFF
+    assert landed_state(True, Phase.LAND) == m2.MAV_LANDED_STATE_LANDING
+    assert landed_state(True, Phase.RTL_RETURN) == m2.MAV_LANDED_STATE_IN_AIR
+
+
+def test_battery_drains_with_the_motor_current():
+    b = Battery()
+    volt, cur, rem = b.reading(0.3)
+    assert rem == 100 and volt == pytest.approx(4 * 4.2 - 0.003)
+    hover = motor_current_a(485.0)
+    assert hover == pytest.approx(14.5)
+    b.drain(hover, 3600.0 * (BATTERY_CAPACITY_MAH / 2) / 1000.0 / hover)  # half the capacity
+    assert b.energy_mah == pytest.approx(BATTERY_CAPACITY_MAH / 2)
+    assert b.reading(hover)[2] == 50
+
+
+def test_state_enums_equal_the_strings_they_replaced():
+    assert Behaviour.SETPOINT == "setpoint" and "hold" == Behaviour.HOLD
+    assert SetpointKind.VEL in {"vel", "acc"} and "vel" in {SetpointKind.VEL}
+    assert json.dumps({"b": Behaviour.GROUND, "k": SetpointKind.POSVEL}) == '{"b": "ground", "k": "posvel"}'
+    assert Phase.NONE.value == "" and Phase("takeoff") is Phase.TAKEOFF
