@@ -58,3 +58,23 @@ def test_state_enums_equal_the_strings_they_replaced():
     assert SetpointKind.VEL in {"vel", "acc"} and "vel" in {SetpointKind.VEL}
     assert json.dumps({"b": Behaviour.GROUND, "k": SetpointKind.POSVEL}) == '{"b": "ground", "k": "posvel"}'
     assert Phase.NONE.value == "" and Phase("takeoff") is Phase.TAKEOFF
+
+
+def test_stream_scheduler_sends_in_activation_order_when_due():
+    from sim.autopilot.telemetry import StreamScheduler
+
+    sent: list[tuple[float, str]] = []
+    now = [0.0]
+    senders = {n: (lambda n=n: sent.append((now[0], n))) for n in ("A", "B", "C")}
+    s = StreamScheduler(senders, spread_s=0.0)
+    s.set("B", 0.5, 0.0)
+    s.set("A", 0.001, 0.0)  # clamped to 1 / MAX_STREAM_HZ
+    assert s.interval("A") == 0.01 and s.interval("C") == 0.0
+    for k in range(101):
+        now[0] = t = k * 0.01
+        if t + 1e-9 >= s.first_due:
+            s.run(t)
+    assert [n for t, n in sent if t == 0.0] == ["B", "A"]  # activation order
+    assert sum(n == "A" for _, n in sent) == 101 and [t for t, n in sent if n == "B"] == [0.0, 0.5, 1.0]
+    s.set("B", 0.0, 1.0)
+    assert s.interval("B") == 0.0 and "B" not in s.next_due

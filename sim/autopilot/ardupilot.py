@@ -13,9 +13,9 @@ MAV_GCS_SYSID sender, addressed to this vehicle, and goes stale after RC_OVERRID
 from __future__ import annotations
 
 import math
-from typing import Any
 
-from sim.autopilot.base import Autopilot, Setpoint, m2, wrap_pi, yaw_to_ned
+from sim.autopilot.base import Autopilot, Behaviour, Phase, Setpoint, SetpointKind, m2, wrap_pi, yaw_to_ned
+from sim.autopilot.common import RATE_KINDS
 
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE = 0, 2, 3, 4, 5, 6, 9, 16, 17
 MODE_NAMES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",
@@ -27,6 +27,7 @@ LOCAL_FRAMES = {m2.MAV_FRAME_LOCAL_NED, m2.MAV_FRAME_LOCAL_OFFSET_NED, m2.MAV_FR
                 m2.MAV_FRAME_BODY_OFFSET_NED}
 GLOBAL_AMSL_FRAMES = {m2.MAV_FRAME_GLOBAL, m2.MAV_FRAME_GLOBAL_INT}
 GLOBAL_REL_FRAMES = {m2.MAV_FRAME_GLOBAL_RELATIVE_ALT, m2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+GUIDED_FLYING = frozenset({Behaviour.HOLD, Behaviour.SETPOINT, Behaviour.CARROT})  # the pilot's yaw stick works
 
 
 class ArduCopter(Autopilot):
@@ -57,7 +58,7 @@ class ArduCopter(Autopilot):
     def gcs_sysid(self) -> int:
         return int(self.params.get("MAV_GCS_SYSID"))
 
-    def on_MANUAL_CONTROL(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_MANUAL_CONTROL(self, msg: m2.MAVLink_manual_control_message, src: tuple[int, int]) -> None:
         if msg.z < 0:
             return  # ArduCopter drops the whole packet when z (throttle) is negative
         super().on_MANUAL_CONTROL(msg, src)
@@ -134,7 +135,7 @@ class ArduCopter(Autopilot):
         old = self.mode
         self.mode = mode
         self.setpoint = None
-        self.phase = ""
+        self.phase = Phase.NONE
         if mode == GUIDED or mode == BRAKE:
             self.go_hold()
         elif mode == RTL:
@@ -142,7 +143,7 @@ class ArduCopter(Autopilot):
         elif mode == LAND:
             self.start_land()
         else:
-            self.behaviour = "manual"
+            self.behaviour = Behaviour.MANUAL
             self.carrot = None
             if not self.in_air:
                 self.go_ground()
@@ -166,7 +167,7 @@ class ArduCopter(Autopilot):
     def cmd_do_set_mode(self, p: list[float], src: tuple[int, int], frame: int | None) -> None:
         self._mode_cmd(p[0], p[1], src, m2.MAV_CMD_DO_SET_MODE)
 
-    def on_SET_MODE(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_SET_MODE(self, msg: m2.MAVLink_set_mode_message, src: tuple[int, int]) -> None:
         if msg.target_system not in (0, self.sysid):
             return
         self._mode_cmd(msg.base_mode, msg.custom_mode, src, m2.MAVLINK_MSG_ID_SET_MODE)
@@ -216,9 +217,9 @@ class ArduCopter(Autopilot):
             target = math.radians(angle)
         target = wrap_pi(target)
         self.carrot_yaw = target
-        if self.behaviour == "setpoint" and self.setpoint is not None:
+        if self.behaviour == Behaviour.SETPOINT and self.setpoint is not None:
             self.setpoint.yaw, self.setpoint.yaw_rate = target, None
-        elif self.behaviour == "hold":
+        elif self.behaviour == Behaviour.HOLD:
             self.fleet.set_target(self.index, yaw_rad=target)
             self._fleet_targets = None
         return m2.MAV_RESULT_ACCEPTED
@@ -245,7 +246,7 @@ class ArduCopter(Autopilot):
         vz = (g("WPNAV_SPEED_DN") if dz > 0 else g("WPNAV_SPEED_UP")) / 100.0
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else g("WPNAV_SPEED") / 100.0
         self.setpoint = None
-        self.go_carrot(goal, speed, vz, "goto")
+        self.go_carrot(goal, speed, vz, Phase.GOTO)
         if math.isfinite(p[3]):
             self.carrot_yaw = wrap_pi(math.radians(p[3]))
         return m2.MAV_RESULT_ACCEPTED
@@ -261,7 +262,8 @@ class ArduCopter(Autopilot):
     })
 
     # ------------------------------------------------------------------ setpoints
-    def on_SET_POSITION_TARGET_LOCAL_NED(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_SET_POSITION_TARGET_LOCAL_NED(self, msg: m2.MAVLink_set_position_target_local_ned_message,
+                                         src: tuple[int, int]) -> None:
         if not self.for_me(msg.target_system, msg.target_component):
             return
         frame = msg.coordinate_frame
@@ -282,7 +284,8 @@ class ArduCopter(Autopilot):
         yaw = msg.yaw + yaw0 if body else msg.yaw
         self._setpoint(msg.type_mask, pos, vel, acc, yaw, msg.yaw_rate)
 
-    def on_SET_POSITION_TARGET_GLOBAL_INT(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_SET_POSITION_TARGET_GLOBAL_INT(self, msg: m2.MAVLink_set_position_target_global_int_message,
+                                          src: tuple[int, int]) -> None:
         if not self.for_me(msg.target_system, msg.target_component):
             return
         frame = msg.coordinate_frame
@@ -316,17 +319,18 @@ class ArduCopter(Autopilot):
         if force and use_acc:
             self.counters["setpoints_dropped"] += 1  # force setpoints are ignored, as ArduCopter does
             return
+        kind: SetpointKind | None
         if use_pos and not use_vel:
-            kind = "pos" if not use_acc else ""
+            kind = SetpointKind.POS if not use_acc else None
         elif use_pos and use_vel:
-            kind = "posvel"
+            kind = SetpointKind.POSVEL
         elif use_vel:
-            kind = "vel"
+            kind = SetpointKind.VEL
         elif use_acc:
-            kind = "acc"
+            kind = SetpointKind.ACC
         else:
-            kind = ""
-        if not kind:
+            kind = None
+        if kind is None:
             self._invalid_setpoint(f"type_mask {mask} selects nothing usable")
             return
         p = pos if use_pos else None
@@ -355,7 +359,7 @@ class ArduCopter(Autopilot):
             return
         mode = self.mode
         if not self.armed:
-            if self.behaviour != "ground":
+            if self.behaviour != Behaviour.GROUND:
                 self.go_ground()
             return
         if mode in (LOITER, POSHOLD):
@@ -368,22 +372,22 @@ class ArduCopter(Autopilot):
             self._tick_manual_att(dt, direct_thrust=True)
             return
         b = self.behaviour
-        if b == "carrot":
+        if b == Behaviour.CARROT:
             self._tick_carrot(dt)
-        elif b == "setpoint":
+        elif b == Behaviour.SETPOINT:
             sp = self.setpoint
             assert sp is not None
-            if sp.kind in ("vel", "acc") and self.t - sp.t_rx > p("GUID_TIMEOUT"):
-                self.event("setpoint_timeout", {"kind": sp.kind, "age_s": round(self.t - sp.t_rx, 3)})
+            if sp.kind in RATE_KINDS and self.t - sp.t_rx > p("GUID_TIMEOUT"):
+                self.event("setpoint_timeout", {"kind": str(sp.kind), "age_s": round(self.t - sp.t_rx, 3)})
                 self.go_hold()
             else:
                 self._tick_setpoint(dt)
-        elif b == "ground" and self.in_air:
+        elif b == Behaviour.GROUND and self.in_air:
             # airborne without a plan (e.g. armed again while falling, or bounced): hold
             self.go_hold()
-        elif b == "hold" and not self.in_air:
+        elif b == Behaviour.HOLD and not self.in_air:
             self.go_ground()
-        if mode == GUIDED and self.in_air and self.behaviour in ("hold", "setpoint", "carrot"):
+        if mode == GUIDED and self.in_air and self.behaviour in GUIDED_FLYING:
             self._pilot_yaw_in_guided()
 
     _pilot_yawing = False

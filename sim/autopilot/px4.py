@@ -19,9 +19,8 @@ LAND 6. ACRO and the others are refused.
 from __future__ import annotations
 
 import math
-from typing import Any
 
-from sim.autopilot.base import Autopilot, Setpoint, m2, yaw_to_ned
+from sim.autopilot.base import Autopilot, Behaviour, Phase, Setpoint, SetpointKind, m2, yaw_to_ned
 
 
 def px4_mode(main: int, sub: int = 0) -> int:
@@ -158,7 +157,7 @@ class PX4(Autopilot):
     def _enter(self, mode: int, reason: str | None = None) -> None:
         old = self.mode
         self.mode = mode
-        self.phase = ""
+        self.phase = Phase.NONE
         self.setpoint = None
         if mode == HOLD:
             self.go_hold()
@@ -172,7 +171,7 @@ class PX4(Autopilot):
         elif mode == TAKEOFF:
             pass
         else:
-            self.behaviour = "manual"
+            self.behaviour = Behaviour.MANUAL
             self.carrot = None
             if not self.in_air:
                 self.go_ground()
@@ -194,7 +193,7 @@ class PX4(Autopilot):
             return m2.MAV_RESULT_TEMPORARILY_REJECTED
         return m2.MAV_RESULT_ACCEPTED
 
-    def on_SET_MODE(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_SET_MODE(self, msg: m2.MAVLink_set_mode_message, src: tuple[int, int]) -> None:
         if msg.target_system not in (0, self.sysid):
             return
         main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
@@ -262,7 +261,7 @@ class PX4(Autopilot):
         g = self.params.get
         vz = g("MPC_Z_V_AUTO_DN") if goal[2] > self.pos[2] else g("MPC_Z_V_AUTO_UP")
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else g("MPC_XY_CRUISE")
-        self.go_carrot(goal, speed, vz, "goto")
+        self.go_carrot(goal, speed, vz, Phase.GOTO)
         if math.isfinite(p[3]):
             self.carrot_yaw = math.radians(p[3])
         return m2.MAV_RESULT_ACCEPTED
@@ -277,7 +276,8 @@ class PX4(Autopilot):
     })
 
     # ------------------------------------------------------------------ setpoints
-    def on_SET_POSITION_TARGET_LOCAL_NED(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_SET_POSITION_TARGET_LOCAL_NED(self, msg: m2.MAVLink_set_position_target_local_ned_message,
+                                         src: tuple[int, int]) -> None:
         if not self.for_me(msg.target_system, msg.target_component):
             return
         self.counters["setpoints"] += 1
@@ -299,7 +299,8 @@ class PX4(Autopilot):
             acc = [msg.afx, msg.afy, msg.afz]
         self._setpoint(msg.type_mask, pos, vel, acc, msg.yaw, msg.yaw_rate)
 
-    def on_SET_POSITION_TARGET_GLOBAL_INT(self, msg: Any, src: tuple[int, int]) -> None:
+    def on_SET_POSITION_TARGET_GLOBAL_INT(self, msg: m2.MAVLink_set_position_target_global_int_message,
+                                          src: tuple[int, int]) -> None:
         if not self.for_me(msg.target_system, msg.target_component):
             return
         self.counters["setpoints"] += 1
@@ -330,8 +331,8 @@ class PX4(Autopilot):
         if why is not None:
             self._refuse_setpoint(why)
             return
-        kind = "posvel" if (p is not None and v is not None) else "pos" if p is not None else \
-            "vel" if v is not None else "acc"
+        kind = SetpointKind.POSVEL if (p is not None and v is not None) else SetpointKind.POS if p is not None \
+            else SetpointKind.VEL if v is not None else SetpointKind.ACC
         sp = Setpoint(kind, p, v, a, y, r, self.t)
         if self.t - self.sp_last_t > OFFBOARD_GAP_S:
             self.sp_first_t = self.t
@@ -347,7 +348,7 @@ class PX4(Autopilot):
                 (sp.acc is not None and sp.acc[2] < -0.5)
             if not climbs or not self.armed:
                 self.setpoint = sp  # kept; the vehicle stays on the ground
-                if self.behaviour != "ground":
+                if self.behaviour != Behaviour.GROUND:
                     self.go_ground()
                 return
         self.use_setpoint(sp)
@@ -373,7 +374,7 @@ class PX4(Autopilot):
             self._enter(HOLD, reason="offboard loss")
             return
         if not self.armed:
-            if self.behaviour != "ground":
+            if self.behaviour != Behaviour.GROUND:
                 self.go_ground()
             return
         main = (mode >> 16) & 0xFF
@@ -384,14 +385,14 @@ class PX4(Autopilot):
                 self._tick_manual_att(dt, direct_thrust=main in (MANUAL, STABILIZED))
             return
         b = self.behaviour
-        if mode == OFFBOARD and self.setpoint is not None and b == "ground" and self.in_air is False:
+        if mode == OFFBOARD and self.setpoint is not None and b == Behaviour.GROUND and self.in_air is False:
             self._offboard_apply(self.setpoint)
             b = self.behaviour
-        if b == "carrot":
+        if b == Behaviour.CARROT:
             self._tick_carrot(dt)
-        elif b == "setpoint":
+        elif b == Behaviour.SETPOINT:
             self._tick_setpoint(dt)
-        elif b == "ground" and self.in_air:
+        elif b == Behaviour.GROUND and self.in_air:
             self.go_hold()
-        elif b == "hold" and not self.in_air:
+        elif b == Behaviour.HOLD and not self.in_air:
             self.go_ground()
