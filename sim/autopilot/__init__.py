@@ -1,6 +1,9 @@
 """Per-vehicle autopilot emulation behind one interface: :class:`Autopilot`.
 
-``AUTOPILOTS`` maps the ``--autopilot`` names to the classes and their parameter tables.
+``AUTOPILOTS`` maps the ``--autopilot`` names to the classes and their parameter tables. The modules:
+``base`` (the composed :class:`Autopilot`), ``services``, ``telemetry``, ``behaviour``,
+``land_detector``, ``battery``, ``common`` (state snapshot and enums), and the flavours ``ardupilot``
+and ``px4``.
 """
 
 from __future__ import annotations
@@ -9,6 +12,8 @@ from collections.abc import Callable
 
 from sim.autopilot.ardupilot import ArduCopter
 from sim.autopilot.base import Autopilot, TelemetryNoise, VehicleState
+from sim.autopilot.common import Behaviour, Phase, SetpointKind
+from sim.autopilot.land_detector import LandedState
 from sim.autopilot.px4 import PX4
 from sim.params_mav import ParamTable, ardupilot_params, px4_params
 
@@ -17,4 +22,5 @@ AUTOPILOTS: dict[str, tuple[type[Autopilot], Callable[[int], ParamTable]]] = {
     "px4": (PX4, px4_params),
 }
 
-__all__ = ["AUTOPILOTS", "ArduCopter", "Autopilot", "PX4", "TelemetryNoise", "VehicleState"]
+__all__ = ["AUTOPILOTS", "ArduCopter", "Autopilot", "Behaviour", "LandedState", "PX4", "Phase", "SetpointKind",
+           "TelemetryNoise", "VehicleState"]
