@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import math
 
-from sim.autopilot.base import Autopilot, Behaviour, Phase, Setpoint, SetpointKind, m2, wrap_pi, yaw_to_ned
-from sim.autopilot.common import RATE_KINDS
+from sim.autopilot.base import Autopilot, m2
+from sim.autopilot.common import RATE_KINDS, Behaviour, Phase, Setpoint, SetpointKind, wrap_pi, yaw_to_ned
 
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE = 0, 2, 3, 4, 5, 6, 9, 16, 17
 MODE_NAMES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",

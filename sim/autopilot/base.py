@@ -75,7 +75,7 @@ Handler = Callable[[mavlink2.MAVLink_message, Source], None]
 # by the caller, None: the handler acked itself (to order the ACK before a reply)
 Command = Callable[..., int | None]
 
-# what the flavours and the package import from here
+# importable from here as before the split (the package, the tests); new code imports from common
 __all__ = ["Autopilot", "Behaviour", "EventSink", "Phase", "Setpoint", "SetpointKind", "TelemetryNoise",
            "VehicleState", "m2", "wrap_pi", "yaw_to_ned"]
 

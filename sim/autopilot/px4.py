@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 
-from sim.autopilot.base import Autopilot, Behaviour, Phase, Setpoint, SetpointKind, m2, yaw_to_ned
+from sim.autopilot.base import Autopilot, m2
+from sim.autopilot.common import Behaviour, Phase, Setpoint, SetpointKind, yaw_to_ned
 
 
 def px4_mode(main: int, sub: int = 0) -> int:
