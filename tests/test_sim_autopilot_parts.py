@@ -78,3 +78,27 @@ def test_stream_scheduler_sends_in_activation_order_when_due():
     assert sum(n == "A" for _, n in sent) == 101 and [t for t, n in sent if n == "B"] == [0.0, 0.5, 1.0]
     s.set("B", 0.0, 1.0)
     assert s.interval("B") == 0.0 and "B" not in s.next_due
+
+
+def test_every_handled_message_is_an_on_method_of_the_autopilot_and_dispatch_skips_forwarders():
+    from sim.autopilot import ArduCopter, Autopilot
+    from sim.autopilot.base import _handler_names
+    from sim.autopilot.services import MavlinkServices
+    from sim.server import SimServer
+    from sim.world import default_world
+
+    assert set(_handler_names(MavlinkServices)) <= set(dir(Autopilot))  # a forwarder for each
+
+    class Quirky(ArduCopter):
+        def on_TIMESYNC(self, msg, src):  # a flavour overriding a service message
+            super().on_TIMESYNC(msg, src)
+
+    srv = SimServer(default_world(1), quiet=True)
+    ap = srv.autopilots[0]
+    table = ap._handler_table()
+    assert table["PARAM_SET"] == ap.services.on_PARAM_SET  # straight to the services, no forwarding call
+    assert table["SET_MODE"] == ap.on_SET_MODE and table["MANUAL_CONTROL"] == ap.on_MANUAL_CONTROL
+    q = Quirky(0, 1, srv.fleet, srv.world.home_ned_m()[0], srv.world.origin, ap.params, lambda *a: None,
+               boot_unix_s=0.0)
+    assert q._handler_table()["TIMESYNC"] == q.on_TIMESYNC
+    srv.close()

@@ -88,6 +88,9 @@ def _handler_names(cls: type) -> tuple[str, ...]:
     return tuple(n for n in dir(cls) if _HANDLER_NAME.fullmatch(n))
 
 
+_SERVICE_HANDLERS = frozenset(_handler_names(MavlinkServices))
+
+
 class _Outbox:
     """File-like sink for pymavlink's ``MAVLink.send`` (which also advances the sequence number)."""
 
@@ -142,10 +145,7 @@ class Autopilot(TelemetryEncoders, FlightBehaviours):
         self.services = MavlinkServices(self)
         self._init_behaviour()
         self._init_telemetry(noise, rng, noise_seed, stream_on_boot)
-        # message name -> handler: the services', then the autopilot's own (a flavour's override wins)
-        handlers: dict[str, Handler] = {n[3:]: getattr(self.services, n) for n in _handler_names(MavlinkServices)}
-        handlers.update((n[3:], getattr(self, n)) for n in _handler_names(type(self)))
-        self._handlers = handlers
+        self._handlers = self._handler_table()
         self._init_mode()
 
     # ------------------------------------------------------------------ subclass hooks
@@ -208,6 +208,18 @@ class Autopilot(TelemetryEncoders, FlightBehaviours):
         return [float(enu[1]), float(enu[0]), float(-enu[2])]
 
     # ------------------------------------------------------------------ message handling
+    def _handler_table(self) -> dict[str, Handler]:
+        """Message name -> bound handler, one dict lookup per received message. A services message
+        whose forwarder below is not overridden goes straight to the services' handler."""
+        cls = type(self)
+        table: dict[str, Handler] = {}
+        for n in _handler_names(cls):
+            if n in _SERVICE_HANDLERS and getattr(cls, n) is getattr(Autopilot, n):
+                table[n[3:]] = getattr(self.services, n)
+            else:
+                table[n[3:]] = getattr(self, n)
+        return table
+
     def handle(self, msg: mavlink2.MAVLink_message) -> None:
         """One decoded message from the link (already known to come from another system)."""
         fn = self._handlers.get(msg.get_type())
@@ -251,6 +263,45 @@ class Autopilot(TelemetryEncoders, FlightBehaviours):
     COMMANDS: ClassVar[dict[int, Command]] = {
         m2.MAV_CMD_COMPONENT_ARM_DISARM: FlightBehaviours.cmd_arm,
     }
+
+    # the services' messages, forwarded (the handler table skips a forwarder a flavour does not
+    # override): every handled message stays an ``on_<MESSAGE>`` of the autopilot class, callable
+    # and overridable there and listed by introspection (sim.fuzzing.message_types)
+    def on_REQUEST_DATA_STREAM(self, msg: mavlink2.MAVLink_request_data_stream_message, src: Source) -> None:
+        self.services.on_REQUEST_DATA_STREAM(msg, src)
+
+    def on_PARAM_REQUEST_LIST(self, msg: mavlink2.MAVLink_param_request_list_message, src: Source) -> None:
+        self.services.on_PARAM_REQUEST_LIST(msg, src)
+
+    def on_PARAM_REQUEST_READ(self, msg: mavlink2.MAVLink_param_request_read_message, src: Source) -> None:
+        self.services.on_PARAM_REQUEST_READ(msg, src)
+
+    def on_PARAM_SET(self, msg: mavlink2.MAVLink_param_set_message, src: Source) -> None:
+        self.services.on_PARAM_SET(msg, src)
+
+    def on_MISSION_REQUEST_LIST(self, msg: mavlink2.MAVLink_mission_request_list_message, src: Source) -> None:
+        self.services.on_MISSION_REQUEST_LIST(msg, src)
+
+    def on_MISSION_CLEAR_ALL(self, msg: mavlink2.MAVLink_mission_clear_all_message, src: Source) -> None:
+        self.services.on_MISSION_CLEAR_ALL(msg, src)
+
+    def on_MISSION_COUNT(self, msg: mavlink2.MAVLink_mission_count_message, src: Source) -> None:
+        self.services.on_MISSION_COUNT(msg, src)
+
+    def on_MISSION_REQUEST(self, msg: mavlink2.MAVLink_mission_request_message, src: Source) -> None:
+        self.services.on_MISSION_REQUEST(msg, src)
+
+    def on_MISSION_REQUEST_INT(self, msg: mavlink2.MAVLink_mission_request_int_message, src: Source) -> None:
+        self.services.on_MISSION_REQUEST_INT(msg, src)
+
+    def on_TIMESYNC(self, msg: mavlink2.MAVLink_timesync_message, src: Source) -> None:
+        self.services.on_TIMESYNC(msg, src)
+
+    def on_FILE_TRANSFER_PROTOCOL(self, msg: mavlink2.MAVLink_file_transfer_protocol_message, src: Source) -> None:
+        self.services.on_FILE_TRANSFER_PROTOCOL(msg, src)
+
+    def on_SETUP_SIGNING(self, msg: mavlink2.MAVLink_setup_signing_message, src: Source) -> None:
+        self.services.on_SETUP_SIGNING(msg, src)
 
     # ------------------------------------------------------------------ the per-chunk update
     def update(self, state: VehicleState) -> None:
