@@ -32,7 +32,9 @@ The four jobs live in their own modules:
   and ``battery``).
 
 This module keeps the vehicle's identity and link (sysid, outbox, STATUSTEXT, COMMAND_ACK), the
-message and command dispatch, the flavour hooks and the per-chunk :meth:`Autopilot.update`.
+message and command dispatch (every handled message is an ``on_<MESSAGE>`` method of the autopilot
+class, the services' ones as forwarders a flavour may override), the flavour hooks and the per-chunk
+:meth:`Autopilot.update`.
 """
 
 from __future__ import annotations

@@ -2,9 +2,9 @@
 message-interval streams, REQUEST_MESSAGE, TIMESYNC, FTP (a NAK) and SETUP_SIGNING.
 
 Contract: one :class:`MavlinkServices` per vehicle, owned by the autopilot (``services``), which
-hands it every message it has a ``on_<MESSAGE>`` handler for (the autopilot's own handlers, the
-flavour's included, take precedence) and every COMMAND_LONG / COMMAND_INT of :attr:`COMMANDS` that
-the autopilot's own command table does not take. The services reach the vehicle only through the
+hands it the messages it has an ``on_<MESSAGE>`` handler for (through forwarders on the autopilot
+class that a flavour may override) and every COMMAND_LONG / COMMAND_INT of :attr:`COMMANDS` that the
+autopilot's own command table (the flavour's) does not take. The services reach the vehicle only through the
 :class:`ServiceHost` protocol (the autopilot implements it): they send packets, refuse with a
 STATUSTEXT + event, read the arming state and the clock, change stream rates and ask for one-shot
 encoders; they never touch the flight state. Nothing here runs per tick.
