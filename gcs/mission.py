@@ -38,6 +38,7 @@ import signal
 import time
 from collections import deque
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -115,6 +116,26 @@ class LostVehicle:
     velocity: np.ndarray  # ENU m/s it flies until t_stop
     t_stop: float  # vehicle s
     stop_enu: np.ndarray  # where it comes to rest: last report + velocity to t_stop + braking distance
+
+
+def _has_pose(v: VehicleState) -> bool:
+    return v.clock.valid and v.position_enu is not None and v.yaw_ned_rad is not None
+
+
+def _ready(a: Autopilot, v: VehicleState, need_ekf: bool) -> bool:
+    return not a.readiness(v, need_ekf)
+
+
+def _not_ready_text(a: Autopilot, v: VehicleState, need_ekf: bool) -> str:
+    return "; ".join(a.readiness(v, need_ekf))
+
+
+def _above(v: VehicleState, altitude_m: float) -> bool:
+    return (v.relative_alt_m or 0.0) >= altitude_m
+
+
+def _altitude_text(v: VehicleState) -> str:
+    return f"at {v.relative_alt_m} m"
 
 
 class MissionAbort(Exception):
@@ -288,12 +309,11 @@ class Mission:
             await asyncio.wait({fly, stop}, return_when=asyncio.FIRST_COMPLETED)
             if fly.done() and fly.exception() is None and self.abort is None:
                 completed = True
-            elif fly.done() and fly.exception() is not None:
-                exc = fly.exception()
-                if isinstance(exc, MissionAbort):
-                    self.flag_abort(exc.level, exc.reason)
+            elif fly.done() and (failure := fly.exception()) is not None:
+                if isinstance(failure, MissionAbort):
+                    self.flag_abort(failure.level, failure.reason)
                 else:
-                    self.flag_abort(Level.HOLD, f"{type(exc).__name__}: {exc}")
+                    self.flag_abort(Level.HOLD, f"{type(failure).__name__}: {failure}")
             else:
                 fly.cancel()
                 try:
@@ -341,8 +361,7 @@ class Mission:
         try:
             await asyncio.gather(*[a.request_telemetry(v, g.rate_hz, local) for v, a in zip(vs, ads, strict=True)],
                                  return_exceptions=True)
-            await self._all([wait_until(v, lambda v=v: v.clock.valid and v.position_enu is not None
-                                        and v.yaw_ned_rad is not None, 10.0, "position and attitude telemetry")
+            await self._all([wait_until(v, partial(_has_pose, v), 10.0, "position and attitude telemetry")
                              for v in vs])
         except (VehicleTimeoutError, CommandError) as exc:
             self.event(f"re-attach: {exc}; landing without a hold")
@@ -407,15 +426,14 @@ class Mission:
                                          for v, a in zip(vs, ads, strict=True)]):
             if w:
                 self.event(f"warning: {w}")
-        await self._all([wait_until(v, lambda v=v: v.clock.valid and v.position_enu is not None
-                                    and v.yaw_ned_rad is not None, 10.0, "position and attitude telemetry")
+        await self._all([wait_until(v, partial(_has_pose, v), 10.0, "position and attitude telemetry")
                          for v in vs])
         self.pacer = Pacer(vs[0].clock, g.rate_hz, LOCKSTEP_LATE_TOLERANCE_S if self.opt.lockstep else 0.0)
         self._ticker_task = asyncio.create_task(self._ticker(), name="control-tick")
 
         self._enter(Phase.HEALTH, f"telemetry flowing; waiting up to {g.ready_timeout_s:g} s for readiness")
-        await self._all([wait_until(v, lambda v=v, a=a, e=e: not a.readiness(v, e), g.ready_timeout_s,
-                                    "ready to arm", lambda v=v, a=a, e=e: "; ".join(a.readiness(v, e)))
+        await self._all([wait_until(v, partial(_ready, a, v, e), g.ready_timeout_s, "ready to arm",
+                                    partial(_not_ready_text, a, v, e))
                          for v, a, e in zip(vs, ads, self.need_ekf, strict=True)])
 
         try:  # before any mode change or arming: a vehicle without its setpoint timeout does not fly
@@ -434,8 +452,8 @@ class Mission:
         self._enter(Phase.CLIMB, "take-off accepted by all")
         climb_s = g.takeoff_altitude_m / 0.5 + 20.0
         target = self.opt.climb_fraction * g.takeoff_altitude_m
-        await self._all([wait_until(v, lambda v=v: (v.relative_alt_m or 0.0) >= target, climb_s,
-                                    f"altitude {target:.1f} m", lambda v=v: f"at {v.relative_alt_m} m")
+        await self._all([wait_until(v, partial(_above, v, target), climb_s, f"altitude {target:.1f} m",
+                                    partial(_altitude_text, v))
                          for v in vs])
 
         after = [(v, a) for v, a in zip(vs, ads, strict=True) if not a.mode_before_arm]
@@ -461,8 +479,9 @@ class Mission:
             err = np.linalg.norm(self.positions() - targets, axis=1)
             now = vs[0].clock.now_s()
             if np.all(err <= g.hover_tolerance_m):
-                settle_since[0] = settle_since[0] if settle_since[0] is not None else now
-                return now - settle_since[0] >= self.opt.hover_settle_s
+                since = settle_since[0] if settle_since[0] is not None else now
+                settle_since[0] = since
+                return now - since >= self.opt.hover_settle_s
             settle_since[0] = None
             return False
 
@@ -548,7 +567,7 @@ class Mission:
         timeout = max(heights) / self.opt.land_speed_m_s + 30.0
         ages = dict(zip([v.sysid for v in vs], self.position_ages(), strict=True))
         reachable = [(v, a) for v, a in to_land if ages[v.sysid] < self.scenario.safety.stale_telemetry_s]
-        waits = await asyncio.gather(*[wait_until(v, lambda v=v: self._landed(v), timeout, "landed")
+        waits = await asyncio.gather(*[wait_until(v, partial(self._landed, v), timeout, "landed")
                                        for v, _ in reachable], return_exceptions=True)
         for (v, _), r in zip(reachable, waits, strict=True):
             if isinstance(r, BaseException):
@@ -576,7 +595,7 @@ class Mission:
             if isinstance(r, BaseException):
                 self.event(f"vehicle {v.sysid}: land failed ({r})")
         timeout = max(v.relative_alt_m or 0.0 for v, _ in faulty) / self.opt.land_speed_m_s + 30.0
-        waits = await asyncio.gather(*[wait_until(v, lambda v=v: self._landed(v), timeout, "landed")
+        waits = await asyncio.gather(*[wait_until(v, partial(self._landed, v), timeout, "landed")
                                        for v, _ in faulty], return_exceptions=True)
         down = [v.sysid for (v, _), w in zip(faulty, waits, strict=True) if not isinstance(w, BaseException)]
         self.event(f"vehicle(s) {down} down; landing the others" if down else
@@ -778,7 +797,7 @@ class Mission:
             mode = None  # cannot command without every position and heading (the supervisor acts)
         if mode == "formation" and self.t_engage is None:
             self.t_engage = t
-        if mode == "formation":
+        if mode == "formation" and self.t_engage is not None:
             tm = t - self.t_engage
             u = self.human.velocity_enu(vs[0].yaw_ned_rad) if self.human is not None else np.zeros(3)
             out = self.ctrl.step(tm, p, u, dt)
@@ -796,7 +815,7 @@ class Mission:
             if self.run_dir is not None and self._log_trajectory:
                 self.run_dir.edges(tm, out.edge_i, out.edge_j, out.distance_m, out.error_m, out.rho_low_m, out.rho_up_m)
                 self.run_dir.commands(tm, v_enu, u, out.human_weight)
-        elif mode == "hover":
+        elif mode == "hover" and self.hover_targets is not None:
             v_enu = goto_velocity(p, self.hover_targets, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
         elif mode == "hold" and self._escort is None and self.t_hold is not None and self.abort is not None and (
                 escort := self._plan_escort(reported_before=self.t_hold)) is not None:
@@ -810,8 +829,8 @@ class Mission:
         if v_enu is not None:
             self._record_commands(t, v_enu)
             frd = world_to_heading_frd(v_enu, yaws)
-            stamps_ms = [int(v.clock.now_s() * 1000) for v in vs]
-            send_payload_rows([v.link for v in vs], SETPOINT_MSG_ID,
+            stamps_ms = np.array([int(v.clock.now_s() * 1000) for v in vs], dtype=np.int64)
+            send_payload_rows([v.link for v in vs], SETPOINT_MSG_ID,  # type: ignore[misc]  # Links, seen as senders
                               velocity_payloads(vs, self.adapters, frd, stamps_ms), [v.sysid for v in vs])
         elif self.opt.lockstep:
             self._lockstep_keepalive()
@@ -851,7 +870,8 @@ class Mission:
                                      f"yaw rate {spin:.2f} rad/s for a command of 0")
             else:
                 self._off_since[k] = None
-            out.append((t - self._off_since[k] if self._off_since[k] is not None else 0.0, self._off_what[k]))
+            since = self._off_since[k]
+            out.append((t - since if since is not None else 0.0, self._off_what[k]))
         return out
 
     def _lockstep_keepalive(self) -> None:
@@ -1016,7 +1036,7 @@ class Mission:
                 summary = {"mission_complete": False, "source": "estimate",
                            "feedforward": self.scenario.formation.feedforward, "note": f"no figures: {exc}"}
         summary.update(extra)
-        rej = extra["rejected"]
+        rej: dict[str, int] = extra["rejected"]  # type: ignore[assignment]
         self.event("rejected input: " + ", ".join(f"{k} {v}" for k, v in rej.items() if k != "total")
                    + f" (total {rej['total']})")
         write_summary(self.run_dir.path / SUMMARY_JSON, summary)
