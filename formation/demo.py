@@ -207,8 +207,8 @@ def _contacts(truth: Path) -> list[dict]:
 
 def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -> None:
     """trajectory.csv and edges.csv of the engaged window in mission time (t = 0 at engagement)."""
-    from formation.metrics import figure_spec
     from rundir import edge_series, write_edges_csv, write_trajectory_csv
+    from scenario.adapt import figure_spec
 
     sel = (traj.t_s >= t_engage) & (traj.t_s <= t_end)
     t = traj.t_s[sel] - t_engage

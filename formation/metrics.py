@@ -9,25 +9,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
-from rundir import FigureSpec, Trajectory
+from rundir import Trajectory
 from rundir import summarize as summarize_spec
 from scenario import Scenario
-from scenario.adapt import edge_arrays, obstacle_arrays
-
-
-def figure_spec(scenario: Scenario) -> FigureSpec:
-    """The formation graph, bounds, obstacles and waypoints of ``scenario`` as arrays."""
-    f, nav = scenario.formation, scenario.navigation
-    i, j, d_star = edge_arrays(scenario)
-    centers, radii = obstacle_arrays(scenario)
-    return FigureSpec(
-        edge_i=i, edge_j=j, d_star_m=d_star, d_low_m=f.d_low_m, d_up_m=f.d_up_m, rho_inf_m=f.rho_inf_m,
-        lambda_per_s=f.lambda_per_s,
-        obstacle_centers_m=centers, obstacle_radii_m=radii,
-        waypoints_m=np.array(nav.waypoints_m), waypoint_tolerance_m=nav.waypoint_tolerance_m,
-        feedforward=f.feedforward)
+from scenario.adapt import figure_spec
 
 
 def summarize(traj: Trajectory, scenario: Scenario, *, t_engage_s: float, t_end_s: float | None = None,

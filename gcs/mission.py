@@ -53,7 +53,8 @@ from gcs.station import GroundStation, StartupError
 from gcs.status import StatusLine
 from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
-from rundir import SUMMARY_JSON, TRAJECTORY, FigureSpec, RunDirWriter, load_trajectory, summarize, write_summary
+from rundir import SUMMARY_JSON, TRAJECTORY, RunDirWriter, load_trajectory, summarize, write_summary
+from scenario.adapt import figure_spec
 
 log = logging.getLogger("gcs.mission")
 
@@ -1030,7 +1031,7 @@ class Mission:
         else:
             try:
                 traj = load_trajectory(self.run_dir.path / TRAJECTORY.name, len(self.vehicles))
-                summary = summarize(traj, _figure_spec(self.scenario), t_engage_s=0.0, t_end_s=self.t_land,
+                summary = summarize(traj, figure_spec(self.scenario), t_engage_s=0.0, t_end_s=self.t_land,
                                     source="estimate", human_input_s=self.human_input_s)
             except (ValueError, OSError) as exc:
                 summary = {"mission_complete": False, "source": "estimate",
@@ -1041,17 +1042,3 @@ class Mission:
                    + f" (total {rej['total']})")
         write_summary(self.run_dir.path / SUMMARY_JSON, summary)
         self.summary = summary
-
-
-def _figure_spec(scenario: Any) -> FigureSpec:
-    """What the summary.json figures need of the scenario, as arrays (the same as ``formation.metrics``
-    builds for the truth, so the ground station's figures compare with the simulator's)."""
-    f, nav, obstacles = scenario.formation, scenario.navigation, scenario.workspace.obstacles
-    return FigureSpec(
-        edge_i=np.array([e.i for e in f.edges], dtype=np.intp), edge_j=np.array([e.j for e in f.edges], dtype=np.intp),
-        d_star_m=np.array([e.distance_m for e in f.edges], dtype=float), d_low_m=f.d_low_m, d_up_m=f.d_up_m,
-        rho_inf_m=f.rho_inf_m, lambda_per_s=f.lambda_per_s,
-        obstacle_centers_m=np.array([o.center_m for o in obstacles], dtype=float).reshape(-1, 3),
-        obstacle_radii_m=np.array([o.radius_m for o in obstacles], dtype=float),
-        waypoints_m=np.array(nav.waypoints_m), waypoint_tolerance_m=nav.waypoint_tolerance_m,
-        feedforward=f.feedforward)

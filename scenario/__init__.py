@@ -6,7 +6,8 @@
 - ``adapt``  the only Scenario-to-arrays adapter: control spec, check spec, vehicle world, human input
 
 Below ``sim`` and ``gcs``. May import: ``control`` (whose specs it builds), ``mavio`` (the geodetic
-origin), the standard library, numpy, yaml. Never imports ``sim``, ``gcs``, ``rundir`` or ``formation``.
+origin), ``rundir`` (the figure spec), the standard library, numpy, yaml. Never imports ``sim``, ``gcs`` or
+``formation``.
 """
 
 from scenario.adapt import (

@@ -6,6 +6,7 @@
   (:class:`control.checks.CheckSpec`, the scenario's own bounds);
 - :func:`require_flyable`: the same verdict for the commands that fly (:class:`ScenarioRefused`);
 - :func:`world_from_scenario`: the vehicle world the simulator flies in (:class:`scenario.world.World`);
+- :func:`figure_spec`: what the run figures of :mod:`rundir` need (the same for truth and estimates);
 - :func:`human_velocity_at`: the scripted human input u(t).
 """
 
@@ -17,6 +18,7 @@ from control.checks import CheckSpec, Finding, check_all
 from control.law import ControlSpec, FormationController
 from control.navigation import SphereWorld
 from control.ppc import Bounds, distance_uncertainty
+from rundir.figures import FigureSpec
 from scenario.model import ConfigError, Scenario
 from scenario.world import World
 
@@ -134,3 +136,16 @@ def world_from_scenario(scenario: Scenario) -> World:
     obstacles, radii = obstacle_arrays(scenario)
     return World(float(o.latitude_deg), float(o.longitude_deg), float(o.altitude_m), ground, obstacles,
                  radii, float(ws.floor_z_m), tuple(scenario.faults))
+
+
+def figure_spec(scenario: Scenario) -> FigureSpec:
+    """The formation graph, bounds, obstacles and waypoints of ``scenario`` as the arrays the summary.json
+    figures need (:func:`rundir.summarize`), for the simulator's truth and the ground station's estimates alike."""
+    f, nav = scenario.formation, scenario.navigation
+    i, j, d_star = edge_arrays(scenario)
+    centers, radii = obstacle_arrays(scenario)
+    return FigureSpec(
+        edge_i=i, edge_j=j, d_star_m=d_star, d_low_m=f.d_low_m, d_up_m=f.d_up_m, rho_inf_m=f.rho_inf_m,
+        lambda_per_s=f.lambda_per_s, obstacle_centers_m=centers, obstacle_radii_m=radii,
+        waypoints_m=np.array(nav.waypoints_m), waypoint_tolerance_m=nav.waypoint_tolerance_m,
+        feedforward=f.feedforward)

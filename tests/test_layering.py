@@ -24,7 +24,7 @@ ALLOWED: dict[str, set[str]] = {
     "control": set(),
     "mavio": set(),
     "rundir": set(),
-    "scenario": {"control", "mavio"},
+    "scenario": {"control", "mavio", "rundir"},
     "sim": {"scenario", "mavio", "rundir"},
     "gcs": {"control", "scenario", "mavio", "rundir"},
     "formation": {"control", "scenario", "mavio", "rundir", "sim", "gcs"},
