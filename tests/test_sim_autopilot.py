@@ -14,7 +14,7 @@ import pytest
 from scenario.world import default_world
 from sim.autopilot import ArduCopter, px4
 from sim.autopilot import ardupilot as apm
-from sim.autopilot.base import Setpoint
+from sim.autopilot.common import Setpoint
 from sim.server import SimError, SimServer
 
 _port = [24500 + (os.getpid() % 40) * 10]

@@ -11,10 +11,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from sim.autopilot.ardupilot import ArduCopter
-from sim.autopilot.base import Autopilot, TelemetryNoise, VehicleState
-from sim.autopilot.common import Behaviour, Phase, SetpointKind
+from sim.autopilot.base import Autopilot
+from sim.autopilot.common import Behaviour, Phase, SetpointKind, VehicleState
 from sim.autopilot.land_detector import LandedState
 from sim.autopilot.px4 import PX4
+from sim.autopilot.telemetry import TelemetryNoise
 from sim.params_mav import ParamTable, ardupilot_params, px4_params
 
 AUTOPILOTS: dict[str, tuple[type[Autopilot], Callable[[int], ParamTable]]] = {

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import math
 
-from sim.autopilot.base import Autopilot, m2
+from pymavlink.dialects.v20 import ardupilotmega as m2
+
+from sim.autopilot.base import Autopilot
 from sim.autopilot.common import RATE_KINDS, Behaviour, Phase, Setpoint, SetpointKind, wrap_pi, yaw_to_ned
 
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE = 0, 2, 3, 4, 5, 6, 9, 16, 17

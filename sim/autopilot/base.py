@@ -51,14 +51,8 @@ from mavio.geo import GeoOrigin, enu_to_geodetic, geodetic_to_enu, ned_to_enu
 from sim.autopilot.battery import Battery, motor_current_a
 from sim.autopilot.behaviour import FlightBehaviours
 from sim.autopilot.common import (
-    Behaviour,
     EventDetail,
-    Phase,
-    Setpoint,
-    SetpointKind,
     VehicleState,
-    wrap_pi,
-    yaw_to_ned,
 )
 from sim.autopilot.land_detector import HARD_IMPACT_M_S, LandDetector, LandEvent
 from sim.autopilot.services import MavlinkServices, Source
@@ -76,10 +70,6 @@ Handler = Callable[[mavlink2.MAVLink_message, Source], None]
 # command id -> handler(autopilot, params 1..7, source, COMMAND_INT frame or None); a result is ACKed
 # by the caller, None: the handler acked itself (to order the ACK before a reply)
 Command = Callable[..., int | None]
-
-# importable from here as before the split (the package, the tests); new code imports from common
-__all__ = ["Autopilot", "Behaviour", "EventSink", "Phase", "Setpoint", "SetpointKind", "TelemetryNoise",
-           "VehicleState", "m2", "wrap_pi", "yaw_to_ned"]
 
 _HANDLER_NAME = re.compile(r"on_[A-Z][A-Z0-9_]*")
 
@@ -111,7 +101,7 @@ class Autopilot(TelemetryEncoders, FlightBehaviours):
     LAND_DETECT_S = 1.0
     FLIGHT_SW_VERSION = 0
     CAPABILITIES = 0
-    SIGNING_LOCKED_WHEN_ARMED = False
+    SIGNING_LOCKED_WHEN_ARMED: ClassVar[bool] = False
 
     def __init__(self, index: int, sysid: int, fleet: Fleet, home_ned: np.ndarray, origin: GeoOrigin,
                  params: ParamTable, emit: EventSink, *, boot_unix_s: float,
@@ -213,7 +203,7 @@ class Autopilot(TelemetryEncoders, FlightBehaviours):
     def _handler_table(self) -> dict[str, Handler]:
         """Message name -> bound handler, one dict lookup per received message. A services message
         whose forwarder below is not overridden goes straight to the services' handler."""
-        cls = type(self)
+        cls: type = type(self)
         table: dict[str, Handler] = {}
         for n in _handler_names(cls):
             if n in _SERVICE_HANDLERS and getattr(cls, n) is getattr(Autopilot, n):

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, ClassVar, TypedDict, Unpack
 
 from pymavlink.dialects.v20 import ardupilotmega as m2
 
@@ -61,7 +61,22 @@ TM_FORCE = 1 << 9
 TM_YAW = 1 << 10
 TM_YAW_RATE = 1 << 11
 
-FleetTarget = float | list[float]  # a keyword value of Fleet.set_target
+
+
+class FleetTargets(TypedDict, total=False):
+    """The keywords of ``Fleet.set_target`` (``None`` leaves a target unchanged)."""
+
+    pos_ned: list[float] | None
+    vel_ned: list[float] | None
+    acc_ned: list[float] | None
+    yaw_rad: float | None
+    yaw_rate_rad_s: float | None
+    roll_rad: float | None
+    pitch_rad: float | None
+    climb_rate_m_s: float | None
+    thrust_frac: float | None
+
+
 Sticks = tuple[float, float, float, float]  # x, y, throttle 0..1, r (normalized)
 
 
@@ -151,7 +166,7 @@ class FlightBehaviours:
         self.rc_sticks: Sticks | None = None  # a pilot's RC (mode faults)
         self._last_refusal_text_t = -1e9
         self._fleet_mode: Mode | None = None
-        self._fleet_targets: dict[str, FleetTarget] | None = None
+        self._fleet_targets: dict[str, object] | None = None
 
     # ------------------------------------------------------------------ flavour hooks
     def land_speed_m_s(self, height_m: float) -> float:
@@ -196,7 +211,7 @@ class FlightBehaviours:
         pass
 
     # ------------------------------------------------------------------ fleet helpers
-    def _fleet(self, mode: Mode, **targets: FleetTarget) -> None:
+    def _fleet(self, mode: Mode, **targets: Unpack[FleetTargets]) -> None:
         # a hovering vehicle asks for the same targets every tick: skip the identical writes
         if targets and (targets != self._fleet_targets or mode != self._fleet_mode):
             self.fleet.set_target(self.index, **targets)
@@ -485,7 +500,7 @@ class FlightBehaviours:
             hover = self.fleet.params.weight_n / self.fleet.params.max_thrust_n
             frac = thr / 0.5 * hover if thr <= 0.5 else hover + (thr - 0.5) / 0.5 * (1.0 - hover)
             lifting = thr > 0.05
-            targets: dict[str, float] = {"thrust_frac": min(1.0, frac)}
+            targets: FleetTargets = {"thrust_frac": min(1.0, frac)}
         else:
             climb = self.climb_from_throttle(thr, up, down)
             lifting = climb > 0.0
@@ -496,14 +511,15 @@ class FlightBehaviours:
             return
         self.behaviour = Behaviour.MANUAL_ATT
         self.carrot = None
-        self._fleet(Mode.ATTITUDE, roll_rad=y * tilt, pitch_rad=-x * tilt, yaw_rate_rad_s=r * yaw_rate,
-                    **targets)
+        targets["roll_rad"], targets["pitch_rad"] = y * tilt, -x * tilt
+        targets["yaw_rate_rad_s"] = r * yaw_rate
+        self._fleet(Mode.ATTITUDE, **targets)
 
     # ------------------------------------------------------------------ guided / offboard setpoints
     def _tick_setpoint(self, dt: float) -> None:
         sp = self.setpoint
         assert sp is not None
-        yaw_kw: dict[str, float]
+        yaw_kw: FleetTargets  # the heading target, then the setpoint's own
         if sp.yaw is not None:
             yaw_kw = {"yaw_rad": sp.yaw}
         elif sp.yaw_rate is not None:
@@ -526,11 +542,14 @@ class FlightBehaviours:
             yaw_kw = {"yaw_rad": self.carrot_yaw}
         kind = sp.kind
         if kind in POSITION_KINDS:
-            self._fleet(Mode.POSITION, pos_ned=sp.pos, vel_ned=sp.vel or [0.0, 0.0, 0.0], **yaw_kw)
+            yaw_kw["pos_ned"], yaw_kw["vel_ned"] = sp.pos, sp.vel or [0.0, 0.0, 0.0]
+            self._fleet(Mode.POSITION, **yaw_kw)
         elif kind == SetpointKind.VEL:
-            self._fleet(Mode.VELOCITY, vel_ned=sp.vel, **yaw_kw)
+            yaw_kw["vel_ned"] = sp.vel
+            self._fleet(Mode.VELOCITY, **yaw_kw)
         else:
-            self._fleet(Mode.ACCELERATION, acc_ned=sp.acc, **yaw_kw)
+            yaw_kw["acc_ned"] = sp.acc
+            self._fleet(Mode.ACCELERATION, **yaw_kw)
 
     def use_setpoint(self, sp: Setpoint) -> None:
         if self.setpoint is None or self.behaviour != Behaviour.SETPOINT:

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import math
 
-from sim.autopilot.base import Autopilot, m2
+from pymavlink.dialects.v20 import ardupilotmega as m2
+
+from sim.autopilot.base import Autopilot
 from sim.autopilot.common import Behaviour, Phase, Setpoint, SetpointKind, yaw_to_ned
 
 
