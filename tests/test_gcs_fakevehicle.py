@@ -344,11 +344,19 @@ class FakeFleet:
         for v in self.vehicles:
             v.close()
 
+    #: at most this much fake time per turn of the loop: a ground station starved of CPU in the same event
+    #: loop sees its vehicles' clock slow down (as with `formation sim --lockstep`) instead of jumping ahead
+    #: past their setpoint timeouts, so what a test asserts does not depend on how busy the machine is
+    MAX_CATCH_UP_S = 0.05
+
     async def _run(self) -> None:
         wall0 = time.monotonic()
         t = 0.0
         while True:
             target = (time.monotonic() - wall0) * self.speedup
+            if target > t + self.MAX_CATCH_UP_S:  # behind: slow the fake clock down, do not jump
+                wall0 += (target - t - self.MAX_CATCH_UP_S) / self.speedup
+                target = t + self.MAX_CATCH_UP_S
             while t < target:
                 for v in self.vehicles:
                     v.poll()
