@@ -440,7 +440,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--free-run", action="store_true",
                    help="fly without lockstep (the simulator does not wait for a late ground station); the "
                         "gcs-stall cases always fly without it")
-    p.add_argument("--base-port", type=int, default=37000, help="UDP ports base.. (10 per job)")
+    # below Linux's ephemeral range (32768-60999): a port there may be taken as the local port of some other
+    # socket of the run (a loss10 run under load once found its joystick port 37019 already in use)
+    p.add_argument("--base-port", type=int, default=27000, help="UDP ports base.. (10 per job)")
     p.add_argument("--out", default=None, metavar="DIR", help="keep every run's directory here")
     p.add_argument("--json", default=None, metavar="FILE", help="also write the figures as JSON")
 
