@@ -708,7 +708,10 @@ class Mission:
             return all(float(np.linalg.norm(p[k, :2] - avoid[j][:2])) >= clear - HOVER_SLACK_M
                        for j in lost for k in range(len(p)) if k not in avoid and np.all(np.isfinite(p[k])))
 
-        wait_s = BRAKE_MAX_S + self.setpoint_timeout_s(self.vehicles[0].sysid) + 2.0 * clear / self.opt.hover_speed_m_s
+        # its timeout and braking, then the way out at hover speed (vehicle 0's clock may be a lost one's: its
+        # clock is extrapolated, so the wait still ends)
+        wait_s = (BRAKE_MAX_S + max(self.setpoint_timeout_s(self.vehicles[j].sysid) for j in lost)
+                  + 2.0 * clear / self.opt.hover_speed_m_s)
         v = self.vehicles[0]
         try:
             await wait_until(v, cleared, wait_s, "clear of the lost vehicle(s)")
