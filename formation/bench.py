@@ -3,12 +3,12 @@
 One table per area, every figure a median over repeats with its spread [min..max], and a ratio
 against a baseline measured in the same invocation (issue 7):
 
-- simulator: ``benchmarks/bench_sim_physics`` (physics + low-level control, 1 kHz) and
-  ``benchmarks/bench_sim_mavlink`` (with MAVLink telemetry over UDP) against RotorPy
-  (``benchmarks/bench_rotorpy``, skipped with a line when ``rotorpy`` is not installed);
-- control law: ``benchmarks/bench_control`` against a dense eq. 18;
-- ground station I/O: ``benchmarks/bench_gcs_io`` against one mavutil connection per vehicle;
-- mission: ``benchmarks/bench_mission`` (``formation simulate`` and ``formation demo``).
+- simulator: ``formation.benchmarks.bench_sim_physics`` (physics + low-level control, 1 kHz) and
+  ``formation.benchmarks.bench_sim_mavlink`` (with MAVLink telemetry over UDP) against RotorPy
+  (``formation.benchmarks.bench_rotorpy``, skipped with a line when ``rotorpy`` is not installed);
+- control law: ``formation.benchmarks.bench_control`` against a dense eq. 18;
+- ground station I/O: ``formation.benchmarks.bench_gcs_io`` against one mavutil connection per vehicle;
+- mission: ``formation.benchmarks.bench_mission`` (``formation simulate`` and ``formation demo``).
 
 Then the issue's targets, each met or not with the figure. ``--quick`` (the CI smoke run) takes
 fewer sizes and repeats and stays under 3 minutes.
@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
 AREAS = ("simulator", "control", "gcs", "mission")
 SIM_MAVLINK_PORT = 31000  # vehicles on 31000.., the telemetry receiver on SIM_MAVLINK_RECV_PORT
 SIM_MAVLINK_RECV_PORT = 31980
@@ -40,13 +39,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _bench(name: str) -> Any | None:
-    """Import ``benchmarks.<name>`` (the repository's benchmarks directory); None when absent."""
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
+    """Import ``formation.benchmarks.<name>``; None when that module is absent (a trimmed install)."""
     try:
-        return importlib.import_module(f"benchmarks.{name}")
+        return importlib.import_module(f"formation.benchmarks.{name}")
     except ModuleNotFoundError as exc:
-        if exc.name in (f"benchmarks.{name}", "benchmarks"):
+        if exc.name == f"formation.benchmarks.{name}":
             return None
         raise
 
@@ -108,7 +105,7 @@ def simulator(quick: bool) -> list[dict]:
         rows.append({"area": "simulator", "kind": "baseline", "impl": "rotorpy", "skipped": "rotorpy not installed"})
     mav = _bench("bench_sim_mavlink")
     if mav is None:
-        print("Simulator with MAVLink telemetry: skipped: benchmarks/bench_sim_mavlink.py not available")
+        print("Simulator with MAVLink telemetry: skipped: formation/benchmarks/bench_sim_mavlink.py not available")
         rows.append({"area": "simulator", "kind": "mavlink", "skipped": "bench_sim_mavlink not available"})
         return rows
     print("Simulator with full MAVLink telemetry over UDP (SimServer flat out, a receiver process counts packets)")

@@ -5,7 +5,7 @@ pymavlink's parser walks a byte buffer through several copies and method calls p
 core. A UDP datagram always holds whole frames, so it can be cut up directly: header fields by index,
 the CRC with pymavlink's own CRC backend (``fastcrc``; :mod:`mavio.framing`), the payload with the message class's
 ``struct`` unpacker, and the message object filled in one dict assignment (1.2 to 1.8 us a message as
-value tuples, 2.7 to 4.7 us as objects; see ``benchmarks/bench_gcs_io.py``).
+value tuples, 2.7 to 4.7 us as objects; see ``formation/benchmarks/bench_gcs_io.py``).
 
 The fast path takes only what it decodes exactly as pymavlink would: unsigned MAVLink 2 frames of
 message types without array or string fields (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, COMMAND_ACK,

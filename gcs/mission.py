@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from control.frames import world_to_heading_frd
+from control.law import ControlOutput, FormationController
 from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, velocity_payloads, wait_until
 from gcs.commands import CommandError
 from gcs.links import send_payload_rows
@@ -55,6 +56,7 @@ from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
 from rundir import SUMMARY_JSON, TRAJECTORY, RunDirWriter, load_trajectory, summarize, write_summary
 from scenario.adapt import figure_spec
+from scenario.model import Scenario
 
 log = logging.getLogger("gcs.mission")
 
@@ -162,7 +164,8 @@ class MissionOptions:
 
 
 class Mission:
-    def __init__(self, scenario: Any, station: GroundStation, controller: Any, run_dir: RunDirWriter | None = None,
+    def __init__(self, scenario: Scenario, station: GroundStation, controller: FormationController,
+                 run_dir: RunDirWriter | None = None,
                  options: MissionOptions | None = None, status: StatusLine | None = None) -> None:
         self.scenario = scenario
         self.station = station
@@ -186,7 +189,7 @@ class Mission:
         self.t_land: float | None = None  # mission time when landing began
         self.complete_t: float | None = None
         self.waypoints_reached: list[float | None] = [None] * len(scenario.navigation.waypoints_m)
-        self.last_out: Any = None
+        self.last_out: ControlOutput | None = None
         self.human_input_s = 0.0
         self.max_bound_ratio = 0.0
         self.abort: MissionAbort | None = None
@@ -199,6 +202,11 @@ class Mission:
         self.faulty = set()
         self.lost: dict[int, LostVehicle] = {}  # vehicles we stopped hearing during a hold (index -> prediction)
         self.t_hold: float | None = None  # vehicle s: the safe-state hold began
+        # (vehicle s, commanded ENU velocities) of the last TRACK_WINDOW_S, and per vehicle since when and
+        # how it has not followed them
+        self._cmd_hist: deque[tuple[float, np.ndarray]] = deque()
+        self._off_since: list[float | None] = []
+        self._off_what: list[str] = []
         self.setpoint_timeouts = SetpointTimeouts(scenario.safety.setpoint_timeout_s, self.opt.keep_setpoint_timeout,
                                                   self.event)
 
@@ -280,6 +288,8 @@ class Mission:
                 return ExitCode.INTERRUPTED if self.interrupted else ExitCode.STARTUP
             stop.cancel()
             self.vehicles = disc.result()
+            self._off_since = [None] * len(self.vehicles)
+            self._off_what = [""] * len(self.vehicles)
             if self.opt.lockstep:
                 for v in self.vehicles:
                     v.clock.table.lockstep = True
@@ -619,7 +629,7 @@ class Mission:
         v = self.vehicles[k]
         t_l = v.position_t_s
         vel = np.array(v.velocity_enu, dtype=float)
-        for t_cmd, cmd in reversed(getattr(self, "_cmd_hist", ())):
+        for t_cmd, cmd in reversed(self._cmd_hist):
             if t_cmd <= t_l + 1e-6:  # the command it was flying when it last reported
                 vel = np.array(cmd[k], dtype=float)
                 break
@@ -795,7 +805,7 @@ class Mission:
                            self.opt.predict_ahead_ticks * self.pacer.dt_s)
         yaws = fleet_yaws(vs)
         mode = self.stream_mode
-        out = None
+        out: ControlOutput | None = None
         v_enu: np.ndarray | None = None
         if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
             mode = None  # cannot command without every position and heading (the supervisor acts)
@@ -847,17 +857,13 @@ class Mission:
     TRACK_WINDOW_S = 1.0  # a vehicle follows its command if it matches any command of this last window
 
     def _record_commands(self, t: float, v_enu: np.ndarray) -> None:
-        if not hasattr(self, "_cmd_hist"):
-            self._cmd_hist: deque = deque()
-            self._off_since: list[float | None] = [None] * len(self.vehicles)
-            self._off_what: list[str] = [""] * len(self.vehicles)
         self._cmd_hist.append((t, np.array(v_enu, dtype=float)))
         while self._cmd_hist and self._cmd_hist[0][0] < t - self.TRACK_WINDOW_S:
             self._cmd_hist.popleft()
 
     def _tracking(self, t: float) -> list[tuple[float, str]]:
         """Per vehicle: vehicle seconds it has been unable to follow its velocity command, and how."""
-        hist = getattr(self, "_cmd_hist", None)
+        hist = self._cmd_hist
         if not hist or hist[-1][0] - hist[0][0] < 0.5 * self.TRACK_WINDOW_S:
             return [(0.0, "")] * len(self.vehicles)
         cmds = np.stack([c for _, c in hist])  # (T, n, 3)
@@ -904,7 +910,7 @@ class Mission:
             self.event(f"vehicle(s) {sorted(self.vehicles[k].sysid for k in new)} cannot follow the hold "
                        f"({'; '.join(track[k][1] or 'tilted' for k in sorted(new))}): treated as unable to fly")
 
-    def _supervise(self, p: np.ndarray, out: Any) -> None:
+    def _supervise(self, p: np.ndarray, out: ControlOutput | None) -> None:
         ages = self.position_ages()
         track = self._tracking(self.vehicles[0].clock.now_s())
         health = [VehicleHealth(v.sysid, age, a.in_offboard(v), a.mode_name(v), v.tilt_rad, tr[0], tr[1],

@@ -9,7 +9,7 @@ import pytest
 
 from formation import bench
 
-# the benchmarks live in the repository's benchmarks/ directory (not an installed package)
+# the benchmarks are the formation.benchmarks package
 bench_gcs_io = bench._bench("bench_gcs_io")
 bench_mission = bench._bench("bench_mission")
 bench_rotorpy = bench._bench("bench_rotorpy")

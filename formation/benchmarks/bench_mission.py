@@ -27,7 +27,7 @@ from pathlib import Path
 
 from rundir import SUMMARY_JSON
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "configs" / "scenario1.yaml"
 DEMO_BASE_PORT = 31000  # vehicles 31000.., joystick port below
 DEMO_JOYSTICK_PORT = 31950

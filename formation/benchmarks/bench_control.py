@@ -4,7 +4,7 @@ One step = navigation function for the leader + human blend + PPC feedback over 
 (Henneberg) graph of 3n - 6 edges + feed-forward + speed limit: ``FormationController.step``.
 Baseline: eq. 18 written literally, ``-k_E R^T Xi E`` with the dense R (l x 3n) and dense Xi (l x l),
 plus the same navigation. Figures are medians over repeats with their spread (min..max), measured in
-the same process. Run: ``python -m benchmarks.bench_control [--quick]``.
+the same process. Run: ``python -m formation.benchmarks.bench_control [--quick]``.
 """
 
 from __future__ import annotations

@@ -59,9 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from formation.bench import cpu_pressure_us  # noqa: E402 - after the path
+from formation.bench import cpu_pressure_us
 
 PORT_BLOCK = 30000  # trial slot s: ground station on PORT_BLOCK + 250 s + i, vehicles' socket on + 240
 SLOTS = 7
@@ -114,8 +112,8 @@ def _formation(n: int) -> np.ndarray:
 
 def _controller(n: int):
     """FormationController over a Henneberg graph of n vehicles, the spec of bench_control."""
-    from benchmarks.bench_control import benchmark_spec
     from control.law import FormationController
+    from formation.benchmarks.bench_control import benchmark_spec
 
     spec, _ = benchmark_spec(n, lift_m=20.0)
     ctrl = FormationController(spec)

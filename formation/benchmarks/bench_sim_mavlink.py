@@ -17,15 +17,12 @@ import multiprocessing as mp
 import socket
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenario.world import default_world  # noqa: E402
-from sim.fleet import Fleet, Mode  # noqa: E402
-from sim.server import SimServer  # noqa: E402
+from scenario.world import default_world
+from sim.fleet import Fleet, Mode
+from sim.server import SimServer
 
 TELEMETRY_PER_S = 65  # messages per simulated second per vehicle (see the docstring)
 
