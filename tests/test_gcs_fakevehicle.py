@@ -50,6 +50,7 @@ class FakeVehicle:
         self.custom_mode = 0 if autopilot == "ardupilot" else (3 << 16)  # STABILIZE / POSCTL
         self.takeoff_alt: float | None = None
         self.last_sp_t = -math.inf
+        self.last_sp_wall = -math.inf  # time.monotonic() of that setpoint
         self.sp_count_before_offboard = 0
         self.t = 0.0
         self.ready_after_s = ready_after_s
@@ -120,6 +121,10 @@ class FakeVehicle:
     def in_offboard(self) -> bool:
         return self.custom_mode == (GUIDED if self.autopilot == "ardupilot" else PX4_OFFBOARD)
 
+    def flying_setpoints(self) -> bool:
+        """Armed in GUIDED / OFFBOARD with setpoints received, and still listening."""
+        return self.armed and self.in_offboard() and self.last_sp_t > -math.inf and self.t < self.silent_from_s
+
     def ack(self, command: int, result: int) -> None:
         self.send(mavlink2.MAVLink_command_ack_message(command, result, 0, 0, 255, 190))
 
@@ -141,7 +146,7 @@ class FakeVehicle:
             ok_frames = (8, 9) if self.autopilot == "ardupilot" else (8,)
             if self.autopilot == "px4" and not self.in_offboard():
                 self.sp_count_before_offboard += 1
-                self.last_sp_t = self.t
+                self.last_sp_t, self.last_sp_wall = self.t, time.monotonic()
                 return
             if not self.in_offboard():
                 return  # ArduCopter drops setpoints outside GUIDED silently
@@ -152,7 +157,7 @@ class FakeVehicle:
             north = c * m.vx - s * m.vy
             east = s * m.vx + c * m.vy
             self.vel_cmd = np.array([east, north, -m.vz])
-            self.last_sp_t = self.t
+            self.last_sp_t, self.last_sp_wall = self.t, time.monotonic()
             self.takeoff_alt = None
         elif t in ("PARAM_REQUEST_READ", "PARAM_SET") and m.target_system == self.sysid:
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
@@ -348,6 +353,19 @@ class FakeFleet:
     #: loop sees its vehicles' clock slow down (as with `formation sim --lockstep`) instead of jumping ahead
     #: past their setpoint timeouts, so what a test asserts does not depend on how busy the machine is
     MAX_CATCH_UP_S = 0.05
+    #: and they wait for it, like `formation sim --lockstep`: while a vehicle flies streamed setpoints, the
+    #: fleet's clock leads the newest of them by at most LEAD_S of fake time (well inside every setpoint
+    #: timeout the tests use, >= 1 s), for at most WAIT_WALL_S of wall time, so that a ground station that
+    #: yields to the loop many times a tick cannot be outrun by a busy machine; one that stopped streaming
+    #: on purpose costs that wait once
+    LEAD_S = 0.3
+    WAIT_WALL_S = 1.0
+
+    def _limit(self) -> float:
+        """The fake time the fleet may run to before it waits for the ground station's next setpoint."""
+        now = time.monotonic()
+        return min((v.last_sp_t + self.LEAD_S for v in self.vehicles
+                    if v.flying_setpoints() and now - v.last_sp_wall < self.WAIT_WALL_S), default=math.inf)
 
     async def _run(self) -> None:
         wall0 = time.monotonic()
@@ -360,6 +378,9 @@ class FakeFleet:
             while t < target:
                 for v in self.vehicles:
                     v.poll()
+                if t >= self._limit():
+                    break  # waiting for the ground station
+                for v in self.vehicles:
                     v.step(self.dt_s)
                 t += self.dt_s
                 self._check_pairs()
