@@ -27,9 +27,15 @@ MAV_COMP_ID_MISSIONPLANNER = 190
 MISSION_T_NAME = "mission_t"
 
 
-def parse_to_url(url: str) -> LinkAddress:
-    """``udpout:HOST:PORT`` (the ground station listens with udpin); :class:`mavio.errors.UrlError`."""
-    return parse_url(url, ("udpout",), what="--to", hint="the ground station listens with udpin")
+TO_HINT = "the ground station listens with udpin"
+
+
+def parse_to_url(url: str | LinkAddress) -> LinkAddress:
+    """A UDP output in any spelling (``udpout:HOST:PORT``, ``udpout://HOST:PORT``, MAVProxy's ``HOST:PORT``):
+    the ground station listens with udpin; :class:`mavio.errors.UrlError`."""
+    if isinstance(url, LinkAddress):
+        url = url.text or url.canonical
+    return parse_url(url, ("udpout",), what="--to", hint=TO_HINT, udp="udpout")
 
 
 class _SocketFile:
@@ -46,16 +52,16 @@ class _SocketFile:
 class JoystickLink:
     """MANUAL_CONTROL + HEARTBEAT out, NAMED_VALUE_FLOAT ``mission_t`` in."""
 
-    def __init__(self, url: str, sysid: int = 255, compid: int = MAV_COMP_ID_MISSIONPLANNER,
+    def __init__(self, url: str | LinkAddress, sysid: int = 255, compid: int = MAV_COMP_ID_MISSIONPLANNER,
                  key: bytes | None = None, link_id: int = 0) -> None:
         dest = parse_to_url(url)
         try:
             infos = socket.getaddrinfo(dest.host, dest.port, socket.AF_INET, socket.SOCK_DGRAM)
         except socket.gaierror as exc:
-            raise LinkError(f"--to {url!r}: cannot resolve {dest.host!r}: {exc.strerror}") from exc
+            raise LinkError(f"--to {str(url)!r}: cannot resolve {dest.host!r}: {exc.strerror}") from exc
         addr = infos[0][4][:2]
         self.addr: tuple[str, int] = (str(addr[0]), int(addr[1]))
-        self.url = url
+        self.url = str(url)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         # stay on loopback when the ground station is local; otherwise any interface
         local = "127.0.0.1" if ipaddress.ip_address(self.addr[0]).is_loopback else "0.0.0.0"
@@ -63,7 +69,7 @@ class JoystickLink:
             self.sock.bind((local, 0))
         except OSError as exc:
             self.sock.close()
-            raise LinkError(f"--to {url!r}: cannot open a UDP socket: {exc.strerror or exc}") from exc
+            raise LinkError(f"--to {str(url)!r}: cannot open a UDP socket: {exc.strerror or exc}") from exc
         self.sock.setblocking(False)
         # replies (mission_t) may come unsigned; they only pace the script
         self.mav = SignedMAVLink(_SocketFile(self.sock, self.addr), srcSystem=sysid, srcComponent=compid,

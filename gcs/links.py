@@ -1,13 +1,19 @@
 """MAVLink links: pymavlink-style URLs (parsed by :func:`mavio.urls.parse_url`) -> non-blocking asyncio
 transports. Signing: :mod:`mavio.signing`; key files: :mod:`mavio.keys`.
 
-Supported URLs (the same spellings as pymavlink / MAVProxy):
+Every link kind of :mod:`mavio.urls` (any pymavlink or MAVSDK spelling of it):
 
-- ``udpin:HOST:PORT``   bind and listen; replies go to the last peer that sent us a packet.
-- ``udpout:HOST:PORT``  send to a fixed address (the vehicle answers whoever contacts it).
-- ``tcp:HOST:PORT``     connect as a client (ArduPilot SITL serves TCP 5760 + 10 N); a dropped
-  connection is re-established by itself (sends in between are dropped and counted).
-- ``serial:DEVICE:BAUD``, ``DEVICE:BAUD`` or ``DEVICE,BAUD`` (e.g. ``/dev/ttyUSB0,57600``).
+- ``udpin``    bind and listen; a message for a system goes to the address that system talks from,
+  a broadcast to every address heard (pymavlink's udpin answers every client too).
+- ``udpout``   send to a fixed address (the vehicle answers whoever contacts it).
+- ``udpbcast`` send to a (broadcast) address with SO_BROADCAST until the first packet arrives, then
+  only to its sender (pymavlink's udpbcast locks on the same way).
+- ``tcp``      connect as a client (ArduPilot SITL serves TCP 5760 + 10 N); a dropped connection is
+  re-established by itself (sends in between are dropped and counted).
+- ``tcpin``    listen for one TCP client at a time (pymavlink's backlog of 1): a second client while
+  one is connected is refused (closed, logged); after a disconnect the next client is taken.
+  Sends while no client is connected are dropped and counted.
+- ``serial``   a tty, raw 8N1 at the URL's baud rate; RTS/CTS with ``serial_flowcontrol://``.
 
 Each link owns its own pymavlink ``MAVLink`` codec object (MAVLink 2, its own sequence numbers and
 parser state): nothing depends on pymavlink's module-global dialect selection. Receiving is driven
@@ -85,8 +91,9 @@ class Link:
         self.handler_errors = 0
         self.rx_unverifiable = 0  # unknown message ids while signing is on (their signature is never checked)
         self.closed = False
-        self._datagrams = address.kind in ("udpin", "udpout")
+        self._datagrams = address.kind in ("udpin", "udpout", "udpbcast")
         self._transport: Any = None
+        self._server: asyncio.AbstractServer | None = None  # tcpin
         self._peer: tuple[str, int] | None = None
         self._peer_of: dict[int, tuple[str, int]] = {}  # udpin: where each system id talks from
         self._fd: int | None = None
@@ -154,6 +161,8 @@ class Link:
         """The one address every system on this link talks from (None: none yet, or several)."""
         if self.address.kind == "udpout":  # a connected socket hears only its peer
             return self.address.host, self.address.port
+        if self.address.kind == "udpbcast":  # connected to its peer once locked on
+            return self._peer
         peer = self._peer
         if peer is None or any(a != peer for a in self._peer_of.values()):
             return None
@@ -246,8 +255,10 @@ class Link:
         lane = self._lane()
         if lane is None or self.closed or self.mav.signing.sign_outgoing:
             return None
-        if self.address.kind == "udpout":
+        if self.address.kind == "udpout" or (self.address.kind == "udpbcast" and self._peer is not None):
             return lane[1], 0, 0
+        if self.address.kind == "udpbcast":
+            return None  # not locked on yet: the broadcast goes out from Python
         addr = self._peer_of.get(target) if target else None
         if addr is None:
             if self._peer is None or not (target or len(self._peer_of) <= 1):
@@ -278,6 +289,9 @@ class Link:
         try:
             if kind == "udpout":
                 self._transport.sendto(buf)
+            elif kind == "udpbcast":
+                # locked on: the socket is connected to the peer; before that, the broadcast address
+                self._transport.sendto(buf, None if self._peer is not None else self.address.endpoint)
             elif kind == "udpin":
                 if self._peer is None:
                     return False
@@ -289,7 +303,7 @@ class Link:
                 else:
                     for a in set(self._peer_of.values()):
                         self._transport.sendto(buf, a)
-            elif kind == "tcp":
+            elif kind in ("tcp", "tcpin"):
                 if self._transport is None:
                     return False
                 self._transport.write(buf)
@@ -355,6 +369,8 @@ class Link:
             self._reconnect_task.cancel()
         if self._transport is not None:
             self._transport.close()
+        if self._server is not None:
+            self._server.close()
         if self._fd is not None:
             loop = asyncio.get_running_loop()
             loop.remove_reader(self._fd)
@@ -439,11 +455,24 @@ class _Datagram(asyncio.DatagramProtocol):
         self.link = link
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.link.address.kind == "udpin":
-            self.link._peer = addr
-            self.link.feed(data, addr)
+        link = self.link
+        kind = link.address.kind
+        if kind == "udpin":
+            link._peer = addr
+            link.feed(data, addr)
+        elif kind == "udpbcast":
+            if link._peer is None:  # lock on to the first sender, as pymavlink's udpbcast does
+                link._peer = addr
+                try:
+                    link._transport.sock.connect(addr)  # from now on the kernel drops everyone else
+                except OSError as exc:
+                    log.warning("%s: cannot lock on to %s:%d: %s", link.url, addr[0], addr[1], exc)
+                log.info("%s: locked on to %s:%d", link.url, addr[0], addr[1])
+            elif addr != link._peer:
+                return
+            link.feed(data, addr)
         else:
-            self.link.feed(data)
+            link.feed(data)
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable on udpout before the vehicle is up: expected, not fatal
@@ -620,6 +649,43 @@ class _Stream(asyncio.Protocol):
         self.transport = transport
 
 
+class _ServerStream(asyncio.Protocol):
+    """One accepted connection of a ``tcpin`` link: the link's transport while it lasts."""
+
+    def __init__(self, link: Link) -> None:
+        self.link = link
+        self.transport: asyncio.Transport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        assert isinstance(transport, asyncio.Transport)
+        link = self.link
+        peer = transport.get_extra_info("peername")
+        if link.closed or link._transport is not None:
+            log.warning("%s: refused a second TCP client %s (one at a time)", link.url, peer)
+            transport.close()
+            return
+        self.transport = transport
+        sock = transport.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        link._transport = transport
+        link._peer = peer[:2] if peer else None
+        log.info("%s: TCP client %s connected", link.url, peer)
+
+    def data_received(self, data: bytes) -> None:
+        if self.transport is not None and self.link._transport is self.transport:
+            self.link.feed(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        link = self.link
+        if self.transport is not None and link._transport is self.transport:
+            log.warning("%s: TCP client disconnected (%s); waiting for the next one", link.url,
+                        exc or "closed by peer")
+            link._transport = None  # sends are dropped (and counted) until a client connects
+            link._peer = None
+            link.reconnects += 1
+
+
 async def _tcp_connect(link: Link) -> None:
     loop = asyncio.get_running_loop()
     addr = link.address
@@ -640,24 +706,33 @@ async def _reconnect(link: Link) -> None:
             await asyncio.sleep(0.5)
 
 
-async def open_link(url: str, src_system: int = 255, on_message: MessageHandler | None = None,
+async def open_link(url: str | LinkAddress, src_system: int = 255, on_message: MessageHandler | None = None,
                     tlog: Any | None = None, connect_timeout_s: float = 10.0, key: bytes | None = None,
-                    link_id: int = 0) -> Link:
-    """Open a link; raises LinkError (naming the URL) when it cannot be opened."""
-    addr = parse_url(url)
+                    link_id: int = 0, *, udp: str = "udpin") -> Link:
+    """Open a link; raises LinkError (naming the URL) when it cannot be opened.
+
+    ``url``: a string (parsed with :func:`mavio.urls.parse_url`, ``udp`` saying what ``udp:`` and a
+    bare ``HOST:PORT`` mean) or an already parsed address."""
+    addr = url if isinstance(url, LinkAddress) else parse_url(url, udp=udp)
+    url = str(addr)
     link = Link(url, addr, src_system, on_message, tlog, key, link_id)
     loop = asyncio.get_running_loop()
     try:
-        if addr.kind in ("udpin", "udpout"):
+        if addr.kind in ("udpin", "udpout", "udpbcast"):
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
             if addr.kind == "udpin":
                 sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 sock.bind((addr.host, addr.port))
+            elif addr.kind == "udpbcast":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
             else:
                 sock.connect((addr.host, addr.port))
             sock.setblocking(False)
             link._transport = _UdpSocket(sock, link)
+        elif addr.kind == "tcpin":
+            link._server = await loop.create_server(lambda: _ServerStream(link), addr.host, addr.port,
+                                                    family=socket.AF_INET, backlog=1, reuse_address=True)
         elif addr.kind == "tcp":
             deadline = loop.time() + connect_timeout_s
             while True:
@@ -669,7 +744,7 @@ async def open_link(url: str, src_system: int = 255, on_message: MessageHandler 
                         raise LinkError(f"{url}: cannot connect within {connect_timeout_s} s: {exc}") from exc
                     await asyncio.sleep(0.5)
         else:
-            link._fd = _open_serial(addr.device, addr.baud)
+            link._fd = _open_serial(addr.device, addr.baud, flow_control=addr.flow_control)
             loop.add_reader(link._fd, link._serial_read)
     except LinkError:
         raise
@@ -679,7 +754,7 @@ async def open_link(url: str, src_system: int = 255, on_message: MessageHandler 
     return link
 
 
-def _open_serial(device: str, baud: int) -> int:
+def _open_serial(device: str, baud: int, *, flow_control: bool = False) -> int:
     fd = os.open(device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     try:
         attrs = termios.tcgetattr(fd)
@@ -691,6 +766,7 @@ def _open_serial(device: str, baud: int) -> int:
         lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
         cflag &= ~(termios.CSIZE | termios.PARENB | termios.CSTOPB)
         cflag |= termios.CS8 | termios.CREAD | termios.CLOCAL
+        cflag = cflag | termios.CRTSCTS if flow_control else cflag & ~termios.CRTSCTS
         cc[termios.VMIN] = 0
         cc[termios.VTIME] = 0
         speed = SERIAL_BAUDS[baud]

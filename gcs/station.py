@@ -11,7 +11,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -25,6 +25,7 @@ from gcs.links import Link, open_link
 from gcs.types import PayloadSender
 from gcs.vehicle import FIELD_MESSAGE_IDS, MAV_TYPE_GCS, VehicleState
 from mavio.geo import TangentPlane
+from mavio.urls import LinkAddress
 
 log = logging.getLogger("gcs.station")
 
@@ -71,7 +72,7 @@ class GroundStation:
     def _link_id(self) -> int:
         return len(self.links) + len(self.joystick_links) + len(self.forwarder.links)
 
-    async def open_vehicle_links(self, urls: list[str]) -> None:
+    async def open_vehicle_links(self, urls: Sequence[str | LinkAddress]) -> None:
         for url in urls:
             link = await open_link(url, self.gcs_sysid, None, self.tlog, key=self.key, link_id=self._link_id())
             self.links.append(self.attach_vehicle_link(link))
@@ -84,13 +85,14 @@ class GroundStation:
         link.fast_lane = not self.forwarder.links  # a forward link relays message objects
         return link
 
-    async def open_joystick(self, url: str) -> None:
+    async def open_joystick(self, url: str | LinkAddress) -> None:
         self.joystick_links.append(await open_link(url, self.gcs_sysid, self._on_joystick_message, self.tlog,
                                                    key=self.key, link_id=self._link_id()))
 
-    async def open_forward(self, url: str) -> None:
+    async def open_forward(self, url: str | LinkAddress) -> None:
+        # an output, as MAVProxy's --out: udp:HOST:PORT and a bare HOST:PORT send
         link = await open_link(url, self.gcs_sysid, self.forwarder.on_message, self.tlog, key=self.key,
-                               link_id=self._link_id())
+                               link_id=self._link_id(), udp="udpout")
         self.forwarder.add(link)
         for vehicle_link in self.links:
             vehicle_link.fast_lane = False

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from mavio.errors import UrlError
+from mavio.urls import parse_url
 from scenario.model import (
     FAULT_KINDS,
     ConfigError,
@@ -292,9 +294,14 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
         raise r.fail("vehicles.system_ids", "system ids must be unique")
     links_raw = v.get("links", [])
     if not isinstance(links_raw, list) or any(not isinstance(x, str) for x in links_raw):
-        raise r.fail("vehicles.links", "must be a list of pymavlink URLs")
+        raise r.fail("vehicles.links", "must be a list of link URLs (udpout:HOST:PORT, tcp://HOST:PORT, ...)")
     if links_raw and len(links_raw) != count:
         raise r.fail("vehicles.links", f"has {len(links_raw)} URLs for {count} vehicles")
+    for k, url in enumerate(links_raw):
+        try:
+            parse_url(url)  # the ground station's vehicle links: any kind, pymavlink or MAVSDK spelling
+        except UrlError as exc:
+            raise r.fail(f"vehicles.links[{k}]", str(exc)) from None
     position_source = r.choice(v, "position_source", "vehicles", ("global", "local"), "global")
     local_offsets = None
     if "local_offsets_m" in v:

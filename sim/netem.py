@@ -2,17 +2,19 @@
 
     formation netem --listen udpin:127.0.0.1:P --to udpout:127.0.0.1:Q [impairment flags] [--speedup K]
 
+(any spelling of a UDP listener / a UDP output: ``udp://:P``, ``udpout://127.0.0.1:Q``, ...)
+
 Datagrams arriving on P are forwarded to Q from a second socket; datagrams Q sends back to that
 socket are relayed to the last sender seen on P. Both directions go through a
 :class:`sim.impair.Impairment` (forward and reverse, sharing one outage chain), with the same flags
-as ``formation sim`` (``--loss``, ``--burst-loss``, ``--burst-every``, ``--delay-ms``,
+as ``formation sim`` (``--loss``, ``--burst-loss-s``, ``--burst-every-s``, ``--delay-ms``,
 ``--jitter-ms``, ``--duplicate``, ``--reorder``, seeded by ``--seed``).
 
 Time: the relay has no vehicle clock, so its simulated time is wall time since start times
 ``--speedup``. Paired with ``formation sim --speedup K``, give the relay the same K and its delays and
 outages are the same in vehicle time as the simulator's own impairments (a 50 ms delay is 50 ms of
-simulated time, i.e. 50/K ms of wall time). Counters are printed at exit (Ctrl-C / SIGTERM) and, with
-``--log FILE``, written as one JSON line.
+simulated time, i.e. 50/K ms of wall time). Counters are printed at exit (Ctrl-C / SIGTERM: exit 130)
+and, with ``--counters-file FILE``, appended to it as one JSON line.
 """
 
 from __future__ import annotations
@@ -28,15 +30,38 @@ import threading
 import time
 from typing import Any
 
-from mavio.urls import parse_url
+from mavio.urls import LinkAddress, parse_url, url_type
 from sim.impair import ImpairmentSpec, add_impairment_arguments, link_pair, spec_from_args
 
 MAX_DATAGRAM = 65535
+EXIT_STOPPED = 130  # the normal end: Ctrl-C or SIGTERM
+LISTEN_HINT = "the relay listens on UDP"
+TO_HINT = "the relay forwards over UDP"
+
+DESCRIPTION = """\
+Datagrams arriving on --listen are forwarded to --to from a second socket, and the replies relayed
+back to the last sender, both directions through the same impairments as formation sim's (in
+simulated time: wall time since start times --speedup)."""
+
+EXAMPLES = (
+    ("formation netem --listen udpin:127.0.0.1:14601 --to udpout:127.0.0.1:14600 --loss 0.2",
+     "a lossy joystick link (send the joystick to 14601)"),
+    ("formation netem --listen udp://:14601 --to udpout://127.0.0.1:14600 --delay-ms 80 --speedup 5",
+     "80 ms of simulated delay, paired with formation sim --speedup 5"),
+)
+
+EXIT_CODES = (
+    (2, "bad arguments (a malformed URL included), or the --listen address cannot be bound"),
+    (EXIT_STOPPED, "stopped by Ctrl-C or SIGTERM (the normal end of a run)"),
+)
 
 
-def parse_endpoint(url: str, scheme: str) -> tuple[str, int]:
-    """``SCHEME:HOST:PORT`` -> (host, port) (:class:`mavio.errors.UrlError`, a ValueError, naming the url)."""
-    return parse_url(url, (scheme,)).endpoint
+def parse_endpoint(url: str | LinkAddress, kind: str) -> tuple[str, int]:
+    """A ``udpin`` (``--listen``) or ``udpout`` (``--to``) URL in any spelling -> (host, port)
+    (:class:`mavio.errors.UrlError`, a ValueError, naming the url)."""
+    if isinstance(url, LinkAddress):
+        url = url.text or url.canonical
+    return parse_url(url, (kind,), hint=LISTEN_HINT if kind == "udpin" else TO_HINT, udp=kind).endpoint
 
 
 class NetemRelay:
@@ -160,15 +185,17 @@ class NetemRelay:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--listen", required=True, metavar="udpin:HOST:PORT",
+    parser.add_argument("--listen", required=True, metavar="URL", type=url_type(("udpin",), hint=LISTEN_HINT),
                         help="where the relay listens (e.g. udpin:127.0.0.1:14601, where the joystick sends)")
-    parser.add_argument("--to", required=True, metavar="udpout:HOST:PORT",
+    parser.add_argument("--to", required=True, metavar="URL",
+                        type=url_type(("udpout",), udp="udpout", hint=TO_HINT),
                         help="where it forwards (e.g. udpout:127.0.0.1:14600, the ground station's joystick port)")
-    parser.add_argument("--speedup", type=float, default=1.0,
+    parser.add_argument("--speedup", type=float, default=1.0, metavar="K",
                         help="simulated seconds per wall second for delays and outages; use the simulator's "
                              "--speedup (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed for the impairments (default 0)")
-    parser.add_argument("--log", metavar="FILE", default=None, help="append the counters as one JSON line at exit")
+    parser.add_argument("--counters-file", metavar="FILE", default=None,
+                        help="append the counters as one JSON line at exit")
     add_impairment_arguments(parser, what="direction")
 
 
@@ -182,8 +209,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation netem: error: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
+    stopped_by: list[int] = []
 
     def _on_signal(signum: int, frame: object) -> None:
+        stopped_by.append(signum)
         stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -201,18 +230,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation netem: {d}: {k['packets']} in, {k['dropped']} dropped ({k['dropped_outage']} in outages), "
               f"{k['duplicated']} duplicated, {k['reordered']} reordered, {k['delayed']} delayed, "
               f"{k['delivered']} delivered", flush=True)
-    if args.log:
-        with open(args.log, "a", encoding="utf-8") as fh:
+    if args.counters_file:
+        with open(args.counters_file, "a", encoding="utf-8") as fh:
             fh.write(json.dumps({"t_s": round(relay.t_s, 3), "spec": spec.describe(), **c}) + "\n")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m sim.netem ...`` (the same as ``formation netem ...``)."""
-    parser = argparse.ArgumentParser(prog="formation netem", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    return EXIT_STOPPED if stopped_by else 0

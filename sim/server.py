@@ -64,7 +64,7 @@ from mavio.framing import HEADER_LEN_V2, MARKER_V2, frame_length_v2
 from mavio.geo import ned_to_enu
 from mavio.keys import KEY_LEN, fingerprint
 from mavio.signing import REJECT_REASONS, signing_timestamp
-from mavio.urls import parse_url
+from mavio.urls import LinkAddress, parse_url
 from rundir import TruthLogWriter
 from scenario.model import Fault
 from scenario.world import World
@@ -112,9 +112,18 @@ class SimError(RuntimeError):
     """The simulator cannot start (bad argument, port in use)."""
 
 
-def parse_out(url: str) -> tuple[str, int]:
-    """``udpout:HOST:PORT`` -> (host, port); :class:`mavio.errors.UrlError` (a ValueError) naming the url."""
-    return parse_url(url, ("udpout",), what="--out").endpoint
+#: what ``--out`` takes: MAVLink outputs over UDP from each vehicle's own socket (a broadcast or TCP output
+#: would need sockets of their own)
+OUT_KINDS = ("udpout",)
+OUT_HINT = "formation sim sends --out from each vehicle's UDP socket"
+
+
+def parse_out(url: str | LinkAddress) -> tuple[str, int]:
+    """An output (``udpout:HOST:PORT`` or any spelling of one; ``udp:`` and a bare ``HOST:PORT`` send, as
+    MAVProxy's ``--out``) -> (host, port); :class:`mavio.errors.UrlError` (a ValueError) naming the url."""
+    if isinstance(url, LinkAddress):
+        url = url.text or url.canonical
+    return parse_url(url, OUT_KINDS, what="--out", hint=OUT_HINT, udp="udpout").endpoint
 
 
 class SimServer:
@@ -122,7 +131,7 @@ class SimServer:
 
     def __init__(self, world: World, autopilot: str = "ardupilot", base_port: int = 14540,
                  speedup: float = 1.0, seed: int = 0, log_dir: str | Path | None = None,
-                 outs: Sequence[str] = (), params: VehicleParams | None = None, *,
+                 outs: Sequence[str | LinkAddress] = (), params: VehicleParams | None = None, *,
                  physics_hz: float = 1000.0, chunk_s: float = 0.01, ready_delay_s: float = 2.0,
                  stream_on_boot: bool | None = None, noise: TelemetryNoise | None = None,
                  wind: Any = None, host: str = "127.0.0.1", log_rate_hz: float = 50.0,

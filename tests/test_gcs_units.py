@@ -39,13 +39,12 @@ def test_parse_url_kinds_and_errors():
     assert parse_url("tcp:127.0.0.1:5760").kind == "tcp"
     s = parse_url("/dev/ttyUSB0,57600")
     assert (s.kind, s.device, s.baud) == ("serial", "/dev/ttyUSB0", 57600)
-    assert parse_url("serial:/dev/ttyACM0:115200").baud == 115200
+    assert parse_url("serial:///dev/ttyACM0:115200").baud == 115200
     with pytest.raises(LinkError, match="port 'x' is not an integer"):
         parse_url("udpout:127.0.0.1:x")
     with pytest.raises(LinkError, match="out of range"):
         parse_url("tcp:127.0.0.1:70000")
-    with pytest.raises(LinkError, match="needs a baud rate"):
-        parse_url("/dev/ttyUSB0")
+    assert parse_url("/dev/ttyUSB0").baud == 115200  # pymavlink's default
     with pytest.raises(LinkError, match="unsupported baud rate 1234"):
         parse_url("/dev/ttyUSB0,1234")
     with pytest.raises(LinkError, match="unknown link type"):

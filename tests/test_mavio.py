@@ -1,4 +1,4 @@
-"""mavio: URL parser, signing policy, key files, framing and the geodetic projection."""
+"""mavio: errors, signing policy, key files, framing and the geodetic projection."""
 
 import math
 import os
@@ -29,63 +29,12 @@ from mavio.signing import (  # noqa: E402
     check_signature,
     signing_timestamp,
 )
-from mavio.urls import LinkAddress, parse_url  # noqa: E402
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
 
 
-# -- URLs -------------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("url, want", [
-    ("udpin:127.0.0.1:14600", LinkAddress("udpin", host="127.0.0.1", port=14600, scheme="udpin")),
-    ("udp:0.0.0.0:14550", LinkAddress("udpin", host="0.0.0.0", port=14550, scheme="udp")),
-    ("udpout:localhost:14540", LinkAddress("udpout", host="localhost", port=14540, scheme="udpout")),
-    ("tcp:127.0.0.1:5760", LinkAddress("tcp", host="127.0.0.1", port=5760, scheme="tcp")),
-    ("udpin:::1:65535", LinkAddress("udpin", host="::1", port=65535, scheme="udpin")),
-    ("  udpout:10.0.0.2:1 \n", LinkAddress("udpout", host="10.0.0.2", port=1, scheme="udpout")),
-    ("/dev/ttyUSB0,57600", LinkAddress("serial", device="/dev/ttyUSB0", baud=57600, scheme="serial")),
-    ("/dev/ttyUSB0:57600", LinkAddress("serial", device="/dev/ttyUSB0", baud=57600, scheme="serial")),
-    ("serial:/dev/ttyACM0:115200", LinkAddress("serial", device="/dev/ttyACM0", baud=115200, scheme="serial")),
-    ("serial:/dev/ttyACM0,115200", LinkAddress("serial", device="/dev/ttyACM0", baud=115200, scheme="serial")),
-    ("COM3,57600", LinkAddress("serial", device="COM3", baud=57600, scheme="serial")),
-])
-def test_every_accepted_spelling(url, want):
-    assert parse_url(url) == want
-    if want.kind != "serial":
-        assert want.endpoint == (want.host, want.port)
-
-
-@pytest.mark.parametrize("url, message", [
-    ("udpout:127.0.0.1:x", r"^'udpout:127.0.0.1:x': port 'x' is not an integer$"),
-    ("tcp:127.0.0.1:70000", r"port 70000 out of range 1\.\.65535"),
-    ("udpin:127.0.0.1:0", r"port 0 out of range"),
-    ("udpout::14540", r"^'udpout::14540': expected udpout:HOST:PORT$"),
-    ("udp:14550", r"expected udp:HOST:PORT"),
-    ("/dev/ttyUSB0", r"a serial device needs a baud rate, e.g. /dev/ttyUSB0,57600"),
-    ("/dev/ttyUSB0,fast", r"baud rate 'fast' is not an integer"),
-    ("/dev/ttyUSB0,1234", r"unsupported baud rate 1234 \(supported: 9600, "),
-    ("http://x", r"^'http://x': unknown link type \(use udpin:, udpout:, tcp: or DEVICE,BAUD\)$"),
-    ("", r"unknown link type"),
-])
-def test_bad_urls_name_the_url_and_the_problem(url, message):
-    with pytest.raises(UrlError, match=message):
-        parse_url(url)
-
-
-def test_each_user_keeps_its_own_subset():
-    assert parse_url("udpout:h:5", ("udpout",), what="--out").endpoint == ("h", 5)
-    with pytest.raises(UrlError, match=r"^--out 'udpin:h:5': expected udpout:HOST:PORT$"):
-        parse_url("udpin:h:5", ("udpout",), what="--out")
-    with pytest.raises(UrlError, match=r"^'udp:h:5': expected udpin:HOST:PORT$"):  # as written: udp is not udpin
-        parse_url("udp:h:5", ("udpin",))
-    with pytest.raises(UrlError, match=r"^--to '/dev/ttyUSB0': expected udpout:HOST:PORT \(listens with udpin\)$"):
-        parse_url("/dev/ttyUSB0", ("udpout",), what="--to", hint="listens with udpin")
-    with pytest.raises(UrlError, match=r"^--out None: expected udpout:HOST:PORT$"):
-        parse_url(None, ("udpout",), what="--out")  # type: ignore[arg-type]
-    with pytest.raises(UrlError, match=r"expected udpin:HOST:PORT or tcp:HOST:PORT or DEVICE,BAUD"):
-        parse_url("udpout:h:5", ("udpin", "tcp", "serial"))
-
+# -- URLs: tests/test_urls.py ---------------------------------------------------------------------
 
 def test_errors_keep_their_builtin_bases():
     for cls in (UrlError, KeyFileError):

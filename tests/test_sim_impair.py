@@ -126,7 +126,7 @@ def test_burst_loss_is_shared_by_both_directions():
 
 @pytest.mark.parametrize("flags, message", [
     (["--loss", "1.5"], "--loss"), (["--delay-ms", "-1"], "--delay-ms"), (["--reorder", "nan"], "--reorder"),
-    (["--burst-loss", "1", "--burst-every", "0"], "--burst-every"),
+    (["--burst-loss-s", "1", "--burst-every-s", "0"], "--burst-every-s"),
 ])
 def test_bad_impairment_flags(flags, message):
     parser = argparse.ArgumentParser()
@@ -211,6 +211,8 @@ def test_same_seed_same_losses_at_any_speedup():
 # ------------------------------------------------------------------------------ netem relay
 def test_parse_endpoint():
     assert parse_endpoint("udpin:127.0.0.1:34010", "udpin") == ("127.0.0.1", 34010)
+    assert parse_endpoint("udp://:34010", "udpin") == ("0.0.0.0", 34010)
+    assert parse_endpoint("127.0.0.1:34011", "udpout") == ("127.0.0.1", 34011)  # an output, as MAVProxy's --out
     with pytest.raises(ValueError, match="udpout:HOST:PORT"):
         parse_endpoint("tcp:1:2", "udpout")
 
@@ -291,9 +293,10 @@ def test_netem_process_sigterm_writes_counters(tmp_path):
 
     log = tmp_path / "netem.jsonl"
     far, far_port, listen_port = _free_pair(34400 + os.getpid() % 20 * 4)
-    proc = subprocess.Popen([sys.executable, "-m", "sim.netem", "--listen", f"udpin:127.0.0.1:{listen_port}",
-                             "--to", f"udpout:127.0.0.1:{far_port}", "--loss", "0.5", "--seed", "2",
-                             "--speedup", "3", "--log", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "formation.cli", "netem", "--listen",
+                             f"udpin:127.0.0.1:{listen_port}", "--to", f"udpout:127.0.0.1:{far_port}", "--loss", "0.5",
+                             "--seed", "2", "--speedup", "3", "--counters-file", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     far.settimeout(0.2)
@@ -312,7 +315,7 @@ def test_netem_process_sigterm_writes_counters(tmp_path):
         far.close()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
+    assert proc.returncode == 130, err  # stopped by a signal, as every command
     assert got == 20
     rec = json.loads(log.read_text().splitlines()[-1])
     assert rec["forward"]["delivered"] >= 20 and rec["forward"]["dropped"] > 0
@@ -324,7 +327,8 @@ def test_cli_flags_build_an_impaired_server():
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
     args = parser.parse_args(["--count", "3", "--loss", "0.1", "--delay-ms", "50", "--jitter-ms", "20",
-                              "--burst-loss", "1", "--burst-every", "10", "--duplicate", "0.01", "--reorder", "0.02",
+                              "--burst-loss-s", "1", "--burst-every-s", "10", "--duplicate", "0.01",
+                              "--reorder", "0.02",
                               "--impair-vehicle", "0", "--impair-vehicle", "2", "--seed", "7"])
     srv = cli.build_server(args)
     assert srv.impairment == ImpairmentSpec(0.1, 1.0, 10.0, 50.0, 20.0, 0.01, 0.02)
