@@ -1,4 +1,4 @@
-"""``formation bench [--quick] [--json FILE]``: performance against the tools users would pick instead.
+"""``formation bench [--quick] [--json-file FILE]``: performance against the tools users would pick instead.
 
 One table per area, every figure a median over repeats with its spread [min..max], and a ratio
 against a baseline measured in the same invocation (issue 7):
@@ -31,9 +31,28 @@ SIM_MAVLINK_PORT = 31000  # vehicles on 31000.., the telemetry receiver on SIM_M
 SIM_MAVLINK_RECV_PORT = 31980
 
 
+DESCRIPTION = """\
+One table per area (simulator, control law, ground station I/O, mission), every figure a median over
+repeats with its spread and a ratio against a baseline measured in the same run (RotorPy, a dense
+eq. 18, one mavutil connection per vehicle), then the targets met or not. `formation bench faults`
+flies short fault scenarios instead (its own --help)."""
+
+EXAMPLES = (
+    ("formation bench --quick", "the CI smoke run, under 3 minutes"),
+    ("formation bench --only gcs,control --json-file bench.json", "two areas, every row also as JSON"),
+    ("formation bench faults --cases motor,loss10 --runs 2", "fault runs (see formation bench faults --help)"),
+)
+
+EXIT_CODES = (
+    (0, "every benchmark ran (the targets are reported, not enforced)"),
+    (2, "bad arguments (an unknown area)"),
+    (130, "Ctrl-C"),
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="fewer sizes and repeats (smoke run, < 3 minutes)")
-    p.add_argument("--json", metavar="FILE", default=None, help="write every row to FILE as JSON")
+    p.add_argument("--json-file", metavar="FILE", default=None, help="write every row to FILE as JSON")
     p.add_argument("--only", metavar="AREAS", default=None,
                    help=f"comma-separated subset of {','.join(AREAS)} (default: all)")
 
@@ -255,12 +274,12 @@ def run(args: argparse.Namespace) -> int:
     if pressure:
         print("CPU pressure (share of time some task waited for a CPU; other work on the machine shows here): "
               + ", ".join(f"{a} {p:.0%}" for a, p in pressure.items()))
-    if args.json:
+    if args.json_file:
         doc = {"quick": args.quick, "machine": _machine(), "wall_s": {**wall, "total": total},
                "cpu_pressure": pressure,
                "rows": rows + tg}
-        Path(args.json).write_text(json.dumps(doc, indent=1, default=_json_default))
-        print(f"rows written to {args.json}")
+        Path(args.json_file).write_text(json.dumps(doc, indent=1, default=_json_default))
+        print(f"rows written to {args.json_file}")
     return 0
 
 
@@ -278,9 +297,10 @@ def _json_default(x: Any) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="formation bench", description=__doc__.splitlines()[0])
-    add_arguments(p)
-    return run(p.parse_args(argv))
+    """``formation bench ARGS`` in-process; returns the exit code."""
+    from formation.cli import main as formation_main
+
+    return formation_main(["bench", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

@@ -89,7 +89,7 @@ CASES = {c.name: c for c in (
     Case("mode", ({"t_s": FAULT_T_S, "kind": "mode", "vehicle": 1, "mode": "LOITER"},), faulty=1),
     Case("loss10", sim_args=("--loss", "0.1", "--delay-ms", "50", "--jitter-ms", "20"), must_complete=True),
     Case("loss30", sim_args=("--loss", "0.3", "--delay-ms", "50", "--jitter-ms", "20")),
-    Case("outage1s", sim_args=("--burst-loss", "1.0", "--burst-every", "10")),
+    Case("outage1s", sim_args=("--burst-loss-s", "1.0", "--burst-every-s", "10")),
     Case("gcs-kill", kill_gcs=True),
     Case("gcs-stall", stall_gcs_extra_s=1.0),
     Case("gcs-stall-px4", sim_args=("--autopilot", "px4"), stall_gcs_extra_s=1.0),
@@ -295,14 +295,16 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
 
         write_key(str(key_file), force=True)
         key_args = ["--key", str(key_file)]
-    sim_cmd = [FORMATION, "sim", "--count", "5", "--world", str(sc_path), "--speedup", str(speedup),
-               "--base-port", str(base_port), "--seed", str(seed), "--log", str(work / "T"), *case.sim_args, *key_args,
+    sim_cmd = [FORMATION, "sim", str(sc_path), "--count", "5", "--speedup", str(speedup),
+               "--base-port", str(base_port), "--seed", str(seed), "--run-dir", str(work / "T"), *case.sim_args,
+               *key_args,
                *(["--lockstep"] if lockstep else [])]
     joy_port = base_port + 9
     ports = [base_port + k for k in range(5)]
 
     def gcs_cmd(out: str) -> list[str]:
-        cmd = [FORMATION, "gcs", str(sc_path), "--out", str(work / out), "--joystick", f"udpin:127.0.0.1:{joy_port}"]
+        cmd = [FORMATION, "gcs", str(sc_path), "--run-dir", str(work / out), "--joystick",
+               f"udpin:127.0.0.1:{joy_port}"]
         for p in ports:
             cmd += ["--vehicle", f"udpout:127.0.0.1:{p}"]
         return cmd + key_args + (["--lockstep"] if lockstep else [])
@@ -436,10 +438,30 @@ def format_table(rows: list[tuple[str, float, list[Result]]], contact_m: float) 
     return "\n".join(lines)
 
 
+DESCRIPTION = """\
+Each case flies scenario 1 with formation sim and formation gcs as processes over loopback UDP, a
+fault at simulated t = 45 s (a silent vehicle, a weak motor, a mode switch, link loss and outages,
+a killed or stalled ground station, unsigned intruders), a few seeds each; the table comes from the
+simulator's truth: missions completed, bound breaches, contacts, packets rejected, reaction times."""
+
+EXAMPLES = (
+    ("formation bench faults", "every case, 3 runs each at speed-up 8"),
+    ("formation bench faults --cases motor,loss30 --runs 5 --run-dir runs/faults --json-file faults.json",
+     "two cases, the runs kept, the figures as JSON"),
+)
+
+EXIT_CODES = (
+    (0, "no run had a contact or a bound breach"),
+    (1, "some run had a contact or a bound breach"),
+    (2, "bad arguments (an unknown case)"),
+    (130, "Ctrl-C"),
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", default=",".join(CASES), help=f"comma-separated subset of {', '.join(CASES)}")
     p.add_argument("--runs", type=int, default=3, help="runs per case at --speedup (seeds 1..N)")
-    p.add_argument("--speedup", type=float, default=8.0, help="simulator speed-up (the tests use 8)")
+    p.add_argument("--speedup", type=float, default=8.0, metavar="K", help="simulator speed-up (the tests use 8)")
     p.add_argument("--real-time-runs", type=int, default=0, metavar="N",
                    help="also fly the first N seeds of each case at speed-up 1 (same outcome expected)")
     p.add_argument("--jobs", type=int, default=2, help="runs side by side, each pinned to a core of its own")
@@ -449,8 +471,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     # below Linux's ephemeral range (32768-60999): a port there may be taken as the local port of some other
     # socket of the run (a loss10 run under load once found its joystick port 37019 already in use)
     p.add_argument("--base-port", type=int, default=27000, help="UDP ports base.. (10 per job)")
-    p.add_argument("--out", default=None, metavar="DIR", help="keep every run's directory here")
-    p.add_argument("--json", default=None, metavar="FILE", help="also write the figures as JSON")
+    p.add_argument("--run-dir", default=None, metavar="DIR", help="keep every run's directory here (DIR/CASE-xK-N)")
+    p.add_argument("--json-file", default=None, metavar="FILE", help="also write the figures as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -466,7 +488,7 @@ def run(args: argparse.Namespace) -> int:
     if args.runs < 1 or args.real_time_runs < 0 or args.jobs < 1:
         print("formation bench faults: --runs and --jobs must be >= 1, --real-time-runs >= 0", file=sys.stderr)
         return 2
-    root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench-faults-"))
+    root = Path(args.run_dir) if args.run_dir else Path(tempfile.mkdtemp(prefix="bench-faults-"))
     # a stalled ground station cannot be flown in lockstep, and free-running at a high speed-up the watchdog
     # holds on ordinary hiccups before the stall: those cases fly at speed-up 1 only (at least one run)
     stall = {n for n in names if CASES[n].stall_gcs_extra_s is not None}
@@ -503,8 +525,8 @@ def run(args: argparse.Namespace) -> int:
             for sp in sorted({x[1] for x in plan}, reverse=True) for name in names]
     contact_m = 2 * load_scenario(SCENARIO).vehicles.radius_m
     print(format_table([row for row in rows if row[2]], contact_m))
-    if args.json:
-        Path(args.json).write_text(json.dumps([{"case": n, "speedup": sp, "runs": [
+    if args.json_file:
+        Path(args.json_file).write_text(json.dumps([{"case": n, "speedup": sp, "runs": [
             {k: v for k, v in r.__dict__.items() if k != "details"} for r in rs]} for n, sp, rs in rows],
             indent=1, default=str))
     worst = [(n, sp) for n, sp, rs in rows if any(r.contacts or r.max_bound_ratio >= 1.0 for r in rs)]
@@ -512,9 +534,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="formation bench faults")
-    add_arguments(p)
-    return run(p.parse_args(argv))
+    """``formation bench faults ARGS`` in-process; returns the exit code."""
+    from formation.cli import main as formation_main
+
+    return formation_main(["bench", "faults", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

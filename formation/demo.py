@@ -43,16 +43,37 @@ SCENARIOS = {"1": "scenario1.yaml", "2": "scenario2.yaml"}
 DEFAULT_SPEEDUP = 5.0
 
 
+DESCRIPTION = """\
+Starts formation sim (five simulated vehicles), formation gcs and, when the scenario has a human
+profile, formation joystick replaying it, as separate processes on loopback UDP; waits for the
+mission, stops everything it started, and writes a report computed from the simulator's truth."""
+
+EXAMPLES = (
+    ("formation demo", "scenario 2 at speed-up 5, the run in runs/<timestamp>"),
+    ("formation demo 1 --autopilot px4 --speedup 10 --run-dir runs/px4", "scenario 1 against emulated PX4"),
+    ("formation demo configs/my_scenario.yaml --timeout-s 300", "a scenario file of your own"),
+)
+
+EXIT_CODES = (
+    (0, "mission complete: every waypoint, no contact, bounds kept, the ground station exited 0"),
+    (1, "the mission did not complete cleanly, a process failed, or --timeout-s passed"),
+    (2, "bad arguments, or a scenario that is unreadable or fails formation check"),
+    (130, "Ctrl-C (every process it started is stopped)"),
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", choices=sorted(SCENARIOS), default="2", help="paper scenario (default 2)")
-    p.add_argument("--config", default=None, help="a scenario file instead of --scenario")
-    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
-    p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP,
+    p.add_argument("scenario", nargs="?", default="2", metavar="SCENARIO",
+                   help="a scenario YAML, or 1 / 2 for the paper's scenarios (default 2)")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="which autopilot the simulator emulates (default ardupilot)")
+    p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP, metavar="K",
                    help=f"simulated time per wall second (default {DEFAULT_SPEEDUP})")
-    p.add_argument("--out", default=None, help="report directory (default runs/<timestamp>)")
+    p.add_argument("--run-dir", default=None, metavar="DIR", help="report directory (default runs/<timestamp>)")
     p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0 (default 14540)")
     p.add_argument("--joystick-port", type=int, default=14600, help="UDP port the ground station reads (14600)")
-    p.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up (default: derived)")
+    p.add_argument("--timeout-s", type=float, default=None, metavar="S",
+                   help="wall seconds before giving up (default: 60 + twice the scenario's duration / K)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--free-run", action="store_true",
                    help="the simulator keeps --speedup even when the ground station falls behind (it then holds "
@@ -93,7 +114,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts
     if out.exists() and any(out.iterdir()):
-        raise ValueError(f"{out} already holds files: give a new or empty --out directory (nothing is overwritten)")
+        raise ValueError(f"{out} already holds files: give a new or empty --run-dir directory (nothing is overwritten)")
     out.mkdir(parents=True, exist_ok=True)
     truth, gcs_dir = out / DEMO_TRUTH_DIR, out / DEMO_GCS_DIR
     cmd = _formation_cmd()
@@ -107,21 +128,21 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     try:
         sim_log = open(out / DEMO_SIM_LOG, "w")  # noqa: SIM115 - closed in finally
         logs.append(sim_log)
-        sim = subprocess.Popen(cmd + ["sim", "--count", str(n), "--world", str(config), "--autopilot", autopilot,
-                                      "--speedup", str(speedup), "--base-port", str(base_port), "--log", str(truth),
+        sim = subprocess.Popen(cmd + ["sim", str(config), "--count", str(n), "--autopilot", autopilot,
+                                      "--speedup", str(speedup), "--base-port", str(base_port), "--run-dir", str(truth),
                                       *(["--lockstep"] if lockstep else [])],
                                stdout=sim_log, stderr=subprocess.STDOUT, env=env)
         procs.append(("simulator", sim))
         if scenario.human.profile:
             js_log = open(out / DEMO_JOYSTICK_LOG, "w")  # noqa: SIM115
             logs.append(js_log)
-            js = subprocess.Popen(cmd + ["joystick", "--script", str(config), "--clock", "gcs",
+            js = subprocess.Popen(cmd + ["joystick", str(config), "--clock", "gcs",
                                          "--to", f"udpout:127.0.0.1:{joystick_port}"],
                                   stdout=js_log, stderr=subprocess.STDOUT, env=env)
             procs.append(("joystick", js))
         gcs_log = open(out / DEMO_GCS_LOG, "w")  # noqa: SIM115
         logs.append(gcs_log)
-        gcs_args = cmd + ["gcs", str(config), "--autopilot", autopilot, "--out", str(gcs_dir),
+        gcs_args = cmd + ["gcs", str(config), "--autopilot", autopilot, "--run-dir", str(gcs_dir),
                           "--joystick", f"udpin:127.0.0.1:{joystick_port}", *(["--lockstep"] if lockstep else [])]
         for url in links:
             gcs_args += ["--vehicle", url]
@@ -221,14 +242,14 @@ def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -
 def run(args: argparse.Namespace) -> int:
     from scenario import ConfigError
 
-    config = Path(args.config) if args.config else ROOT / "configs" / SCENARIOS[args.scenario]
-    out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    config = ROOT / "configs" / SCENARIOS[args.scenario] if args.scenario in SCENARIOS else Path(args.scenario)
+    out = Path(args.run_dir) if args.run_dir else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     if args.speedup <= 0:
         print("formation demo: --speedup must be > 0", file=sys.stderr)
         return 2
     try:
         result = run_demo(config, out, autopilot=args.autopilot, speedup=args.speedup, base_port=args.base_port,
-                          joystick_port=args.joystick_port, timeout_s=args.timeout, progress=not args.quiet,
+                          joystick_port=args.joystick_port, timeout_s=args.timeout_s, progress=not args.quiet,
                           lockstep=not args.free_run)
     except ConfigError as exc:
         print(f"formation demo: {exc}", file=sys.stderr)

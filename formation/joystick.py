@@ -16,7 +16,7 @@ Sources:
 * ``--keyboard``: arrows or WASD = x/y, R/F or PageUp/PageDown = up/down, Q/E = yaw, space =
   neutral; a key counts as held while the terminal auto-repeats it and returns to neutral
   shortly after it is released.
-* ``--script SCENARIO``: replays ``human.profile`` of a scenario file. At mission time t the
+* ``SCENARIO`` (positional): replays ``human.profile`` of a scenario file. At mission time t the
   velocity u(t) (ENU m/s: x east, y north, z up) is that of the segment with
   t_s <= t < t_s + duration_s, else zero, sent with the world-frame mapping the ground station
   inverts for ``human.frame: world`` (stick forward = north)::
@@ -53,7 +53,7 @@ import time
 from collections.abc import Callable
 from typing import Any, TextIO
 
-from formation.joystick_link import JoystickLink, parse_to_url
+from formation.joystick_link import TO_HINT, JoystickLink, parse_to_url
 from formation.joystick_mapping import NEUTRAL, Mapping, MappingError, Stick, load_mapping
 from formation.joystick_sources import (
     End,
@@ -69,6 +69,7 @@ from formation.joystick_sources import (
 )
 from mavio.errors import LinkError
 from mavio.keys import key_file_warning, load_key
+from mavio.urls import url_type
 
 EXIT_OK, EXIT_LINK, EXIT_USAGE, EXIT_NO_DEVICE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 STOP_NEUTRAL_PACKETS = 5  # sent on Ctrl-C / SIGTERM; several, since UDP may drop one
@@ -76,9 +77,31 @@ STOP_NEUTRAL_PACKETS = 5  # sent on Ctrl-C / SIGTERM; several, since UDP may dro
 DeviceOpener = Callable[[int], GamepadDevice]
 
 
+DESCRIPTION = """\
+MANUAL_CONTROL at --rate-hz to the ground station's joystick input (QGroundControl's conventions),
+with a HEARTBEAT every second. The source is a gamepad (default), the keyboard (--keyboard), or the
+human.profile of a SCENARIO replayed on the ground station's mission clock."""
+
+EXAMPLES = (
+    ("formation joystick configs/scenario2.yaml", "replay the human of scenario 2 to udpout:127.0.0.1:14600"),
+    ("formation joystick --keyboard --to udpout://192.168.1.10:14600", "steer from this terminal's keys"),
+    ("formation joystick --show-axes", "print a gamepad's raw axes and buttons (to write a mapping)"),
+)
+
+EXIT_CODES = (
+    (EXIT_OK, "the scenario's script is done"),
+    (EXIT_LINK, "link error"),
+    (EXIT_USAGE, "bad arguments (a malformed URL included), mapping, scenario or key file"),
+    (EXIT_NO_DEVICE, "no gamepad (not found, unplugged, or pygame-ce not installed)"),
+    (EXIT_INTERRUPTED, "Ctrl-C or SIGTERM (after a few neutral packets)"),
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--to", default="udpout:127.0.0.1:14600", metavar="URL",
-                   help="the ground station's joystick input (default udpout:127.0.0.1:14600)")
+                   type=url_type(("udpout",), udp="udpout", hint=TO_HINT),
+                   help="the ground station's joystick input, a UDP output (default udpout:127.0.0.1:14600; "
+                        "also udpout://HOST:PORT, or MAVProxy's HOST:PORT)")
     p.add_argument("--target", type=int, default=1, metavar="ID", help="leader's system id (default 1)")
     p.add_argument("--sysid", type=int, default=255, metavar="ID",
                    help="our system id (default 255, ArduPilot's MAV_GCS_SYSID)")
@@ -87,12 +110,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="gamepad mapping YAML (default configs/joystick.yaml)")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--keyboard", action="store_true", help="read the keys of this terminal instead of a gamepad")
-    src.add_argument("--script", default=None, metavar="SCENARIO",
+    src.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
                      help="replay human.profile of a scenario YAML (configs/scenario2.yaml)")
     src.add_argument("--show-axes", action="store_true",
                      help="print the gamepad's raw axes and buttons (to write a mapping); sends nothing")
     p.add_argument("--clock", choices=("gcs", "wall"), default="gcs",
-                   help="--script time base: the ground station's mission_t (default) or wall time")
+                   help="SCENARIO time base: the ground station's mission_t (default) or wall time")
     p.add_argument("--speedup", type=float, default=1.0, metavar="K",
                    help="mission seconds per wall second (--clock wall; gcs: between mission_t updates)")
     p.add_argument("--key", default=None, metavar="FILE", help="sign with this 32-byte MAVLink 2 key file")
@@ -216,17 +239,17 @@ def _show_axes(device: GamepadDevice, stream: TextIO) -> int:
 
 def _make_source(args: argparse.Namespace, device_opener: DeviceOpener, err: TextIO) -> Source:
     """The chosen input; raises ValueError (usage), NoDeviceError or OSError (terminal)."""
-    if args.mapping is not None and (args.script is not None or args.keyboard):
+    if args.mapping is not None and (args.scenario is not None or args.keyboard):
         err.write("formation joystick: note: --mapping is for a gamepad; ignored\n")
-    if args.script is not None:
+    if args.scenario is not None:
         from scenario import load_scenario
 
-        scenario = load_scenario(args.script)
+        scenario = load_scenario(args.scenario)
         human = scenario.human
         if not human.profile:
             raise ValueError(f"{scenario.path}: human.profile: is empty; nothing to replay")
         if human.frame != "world":
-            raise ValueError(f"{scenario.path}: human.frame: is {human.frame!r}; --script replays a world-frame "
+            raise ValueError(f"{scenario.path}: human.frame: is {human.frame!r}; the script replays a world-frame "
                              "(ENU) profile and needs human.frame: world")
         clock: WallClock | GcsClock = (WallClock(time.monotonic(), args.speedup) if args.clock == "wall"
                                        else GcsClock(args.speedup))
@@ -343,9 +366,13 @@ def run(args: argparse.Namespace, device_opener: DeviceOpener | None = None, err
 
 
 def main(argv: list[str] | None = None, device_opener: DeviceOpener | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="formation joystick", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
+    """``formation joystick ARGS`` in-process (``device_opener``: a test's gamepad); returns the exit code."""
+    from formation.cli import subcommand_parser
+
+    try:
+        args = subcommand_parser("joystick").parse_args(argv)
+    except SystemExit as exc:  # --help, --version, a bad argument (2)
+        return int(exc.code or 0)
     return run(args, device_opener)
 
 

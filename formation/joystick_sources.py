@@ -80,7 +80,7 @@ class PygameGamepad:
             import pygame
         except ImportError:
             raise NoDeviceError("gamepad support needs pygame-ce (pip install 'formation[joystick]' or "
-                                "pip install pygame-ce); or use --keyboard / --script") from None
+                                "pip install pygame-ce); or use --keyboard / a SCENARIO") from None
         self._pg = pygame
         try:
             pygame.display.init()  # the event queue needs the (dummy) video subsystem
@@ -90,7 +90,7 @@ class PygameGamepad:
         count = pygame.joystick.get_count()
         if count == 0:
             pygame.quit()
-            raise NoDeviceError("no gamepad found (SDL sees 0 joysticks): plug one in, or use --keyboard / --script")
+            raise NoDeviceError("no gamepad found (SDL sees 0 joysticks): plug one in, or use --keyboard / a SCENARIO")
         if not 0 <= index < count:
             names = ", ".join(f"{i}: {pygame.joystick.Joystick(i).get_name()}" for i in range(count))
             pygame.quit()

@@ -43,8 +43,26 @@ def write_key(path: str, force: bool = False) -> str:
     return fingerprint(key)
 
 
+DESCRIPTION = """\
+Writes 32 random bytes to FILE with mode 0600, never through a symlink or over an existing file
+(--force removes the old one first), and prints a short fingerprint so two machines can compare
+keys without showing them. Give the same FILE to formation sim, gcs and joystick --key."""
+
+EXAMPLES = (
+    ("formation keygen swarm.key", "a new key"),
+    ("formation keygen swarm.key --force", "replace it (every side needs the new one)"),
+)
+
+EXIT_CODES = (
+    (0, "written"),
+    (1, "the file exists (without --force) or cannot be written"),
+    (2, "bad arguments"),
+    (130, "Ctrl-C"),
+)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", help="where to write the 32-byte key (mode 0600)")
+    p.add_argument("file", metavar="FILE", help="where to write the 32-byte key (mode 0600)")
     p.add_argument("--force", action="store_true", help="replace an existing file")
 
 
@@ -62,9 +80,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="formation keygen", description=__doc__.splitlines()[0])
-    add_arguments(p)
-    return run(p.parse_args(argv))
+    """``formation keygen ARGS`` in-process; returns the exit code."""
+    from formation.cli import main as formation_main
+
+    return formation_main(["keygen", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

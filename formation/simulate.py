@@ -33,10 +33,27 @@ from rundir import (
 from scenario import ConfigError, Scenario, load_scenario
 from scenario.adapt import controller_from_scenario, edge_arrays, human_velocity_at
 
+DESCRIPTION = """\
+The closed loop in one process, without a network: the formation law flies either single
+integrators (the paper's analysis model) or the simulator's quadrotor dynamics, and the run is
+written as a run directory (trajectory.csv, edges.csv, commands.csv, summary.json, PNG plots)."""
+
+EXAMPLES = (
+    ("formation simulate configs/scenario1.yaml --run-dir runs/s1", "kinematic vehicles"),
+    ("formation simulate configs/scenario1.yaml --model quadrotor --run-dir runs/s1q", "quadrotor dynamics"),
+)
+
+EXIT_CODES = (
+    (0, "mission complete"),
+    (1, "the mission did not complete (or the run could not be written)"),
+    (2, "bad arguments, or a scenario that is unreadable or fails formation check"),
+    (130, "Ctrl-C"),
+)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", help="scenario YAML file")
-    p.add_argument("--out", default=None, help="run directory (default runs/simulate-<name>)")
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML file")
+    p.add_argument("--run-dir", default=None, metavar="DIR", help="run directory (default runs/simulate-<name>)")
     p.add_argument("--model", choices=("kinematic", "quadrotor"), default="kinematic",
                    help="vehicle model (default kinematic)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -222,12 +239,12 @@ def run(args: argparse.Namespace) -> int:
     from scenario import require_flyable
 
     try:
-        scenario = load_scenario(args.config)
+        scenario = load_scenario(args.scenario)
         require_flyable(scenario)  # a scenario that fails `formation check` is refused like a bad file
     except ConfigError as exc:
         print(f"formation simulate: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else Path("runs") / f"simulate-{scenario.name}"
+    out = Path(args.run_dir) if args.run_dir else Path("runs") / f"simulate-{scenario.name}"
     try:
         result = run_simulation(scenario, out, model=args.model, plots=not args.no_plots,
                                 progress=not args.quiet)

@@ -1,4 +1,4 @@
-"""``formation gcs CONFIG``: fly the formation over MAVLink.
+"""``formation gcs SCENARIO``: fly the formation over MAVLink.
 
 Exit codes: 0 mission complete and every vehicle landed and disarmed; 1 mission aborted (safety or
 a failed command) and every vehicle landed; 2 bad arguments or scenario; 3 could not start (links,
@@ -14,31 +14,56 @@ import asyncio
 import logging
 import sys
 
+from mavio.urls import KINDS, LinkAddress, url_type
+
+DESCRIPTION = """\
+Connects to every vehicle of the SCENARIO (ArduPilot or PX4, told apart by system id), checks they
+are ready, sets their setpoint timeout, takes off, flies the formation law with the human's
+MANUAL_CONTROL steering the leader, and lands. Any safety breach holds and lands. Links take every
+pymavlink and MAVSDK spelling: udpout:H:P, udpin:H:P, udpbcast:H:P, tcp:H:P, tcpin:H:P, DEVICE[,BAUD],
+udp://:P, udpout://H:P, tcpin://H:P, serial://DEVICE:BAUD, ..."""
+
+EXAMPLES = (
+    ("formation gcs configs/scenario1.yaml --run-dir runs/gcs",
+     "fly formation sim's vehicles on 127.0.0.1:14540+i, record the run"),
+    ("formation gcs configs/scenario1.yaml --vehicle tcp:127.0.0.1:5760 --vehicle udp://:14541 "
+     "--forward udpout:127.0.0.1:14550", "mixed links, the swarm relayed to a ground control station"),
+)
+
+EXIT_CODES = (
+    (0, "mission complete, every vehicle landed and disarmed"),
+    (1, "mission aborted (safety, a failed command), every vehicle landed"),
+    (2, "bad arguments (a malformed URL included) or scenario"),
+    (3, "could not start (links, missing or duplicate vehicles, not ready, setpoint timeout): nothing flew"),
+    (4, "some vehicle not confirmed landed and disarmed"),
+    (130, "Ctrl-C or SIGTERM, after landing every vehicle"),
+)
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", help="scenario YAML (configs/scenario1.yaml)")
-    p.epilog = ("exit codes: 0 mission complete, all landed and disarmed; 1 aborted (safety, failed command), "
-                "all landed; 2 bad arguments or scenario; 3 could not start, nothing flew; 4 some vehicle not "
-                "confirmed landed and disarmed; 130 Ctrl-C/SIGTERM, all landed")
-    p.add_argument("--vehicle", action="append", default=None, metavar="URL",
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario YAML (configs/scenario1.yaml)")
+    p.add_argument("--vehicle", action="append", default=None, metavar="URL", type=url_type(KINDS),
                    help="vehicle link, repeatable, any order (vehicles are told apart by system id; "
-                        "vehicles.system_ids gives the formation order): udpout:H:P, udpin:H:P, tcp:H:P, "
-                        "DEVICE,BAUD; default: vehicles.links of the config, else udpout:127.0.0.1:14540+i")
+                        "vehicles.system_ids gives the formation order): udpout:H:P, udpin:H:P, udpbcast:H:P, "
+                        "tcp:H:P, tcpin:H:P, DEVICE[,BAUD] or a MAVSDK URL (a bare H:P or udp:H:P listens, as "
+                        "in pymavlink); default: vehicles.links of the scenario, else udpout:127.0.0.1:14540+i")
     p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto",
                    help="autopilot strategy (auto: from each vehicle's heartbeat)")
-    p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL",
-                   help="where MANUAL_CONTROL arrives (default udpin:127.0.0.1:14600; 'none' to disable)")
+    p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL", type=url_type(KINDS, none=True),
+                   help="where MANUAL_CONTROL arrives, any link URL (default udpin:127.0.0.1:14600; 'none' to "
+                        "disable)")
     p.add_argument("--joystick-expose", action="store_true",
                    help="allow a --joystick URL on a non-loopback address (e.g. udpin:0.0.0.0:14600); without "
                         "it the joystick port must be on 127.0.0.0/8; warns when signing (--key) is off")
-    p.add_argument("--forward", action="append", default=[], metavar="URL",
-                   help="relay the swarm to a GCS user interface, e.g. udpout:127.0.0.1:14550 (repeatable)")
-    p.add_argument("--out", default=None, metavar="DIR", help="run directory (tlog, CSVs, events, summary)")
-    p.add_argument("--gcs-sysid", type=int, default=255, help="this ground station's MAVLink system id")
-    p.add_argument("--allow-sender", type=int, action="append", default=None, metavar="SYSID",
+    p.add_argument("--forward", action="append", default=[], metavar="URL", type=url_type(KINDS, udp="udpout"),
+                   help="relay the swarm to a GCS user interface, e.g. udpout:127.0.0.1:14550 or tcpin:0.0.0.0:5760 "
+                        "(repeatable; an output, as MAVProxy's --out: a bare H:P or udp:H:P sends)")
+    p.add_argument("--run-dir", default=None, metavar="DIR", help="run directory (tlog, CSVs, events, summary)")
+    p.add_argument("--sysid", type=int, default=255, metavar="ID", help="this ground station's MAVLink system id")
+    p.add_argument("--allow-sender", type=int, action="append", default=None, metavar="ID",
                    help="system ids allowed to send MANUAL_CONTROL (repeatable; default 255)")
-    p.add_argument("--discover-timeout", type=float, default=30.0, metavar="S",
-                   help="wall seconds to wait for every vehicle's first heartbeat")
+    p.add_argument("--discover-timeout-s", type=float, default=30.0, metavar="S",
+                   help="wall seconds to wait for every vehicle's first heartbeat (default 30)")
     p.add_argument("--key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits): sign everything sent, accept "
                         "only correctly signed input on every link")
@@ -53,19 +78,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
-def is_loopback_url(url: str) -> bool:
-    """Whether a link URL stays on this machine (127.0.0.0/8, ::1, localhost; serial counts as local)."""
+def is_loopback_url(url: str | LinkAddress) -> bool:
+    """Whether a link URL stays on this machine (127.0.0.0/8, localhost; serial counts as local)."""
     import ipaddress
 
     from mavio.urls import parse_url
 
-    addr = parse_url(url)
+    addr = url if isinstance(url, LinkAddress) else parse_url(url)
     if addr.kind == "serial":
         return True
     if addr.host == "localhost":
         return True
     try:
-        return ipaddress.ip_address(addr.host.strip("[]")).is_loopback
+        return ipaddress.ip_address(addr.host).is_loopback
     except ValueError:
         return False  # a host name: cannot tell, treat as exposed
 
@@ -79,38 +104,37 @@ def run(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    if not 1 <= args.gcs_sysid <= 255:
-        print(f"formation gcs: --gcs-sysid must be in 1..255, got {args.gcs_sysid}", file=sys.stderr)
+    if not 1 <= args.sysid <= 255:
+        print(f"formation gcs: --sysid must be in 1..255, got {args.sysid}", file=sys.stderr)
         return ExitCode.USAGE
     from scenario import require_flyable
 
     try:
-        scenario = load_scenario(args.config)
+        scenario = load_scenario(args.scenario)
         require_flyable(scenario)  # a scenario that fails `formation check` is refused: nothing opened
     except ConfigError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE
     n = scenario.n_vehicles
-    urls = args.vehicle or list(scenario.vehicles.links) or [f"udpout:127.0.0.1:{14540 + i}" for i in range(n)]
-    joystick = None if args.joystick.lower() == "none" else args.joystick
-    try:
-        for u in urls + args.forward + ([joystick] if joystick else []):
-            parse_url(u)
+    try:  # the scenario's vehicles.links were checked by its loader
+        urls = args.vehicle or [parse_url(u) for u in scenario.vehicles.links] or \
+            [parse_url(f"udpout:127.0.0.1:{14540 + i}") for i in range(n)]
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE
+    joystick: LinkAddress | None = args.joystick
     if joystick and not is_loopback_url(joystick) and not args.joystick_expose:
         print(f"formation gcs: --joystick {joystick} is not a loopback address: anyone who can reach it could "
               "steer the leader; add --joystick-expose to allow it (and use --key)", file=sys.stderr)
         return ExitCode.USAGE
-    if args.out:
+    if args.run_dir:
         from pathlib import Path
 
         from rundir import SUMMARY_JSON, TELEMETRY_TLOG, TRAJECTORY
 
-        old = [n for n in (TELEMETRY_TLOG, SUMMARY_JSON, TRAJECTORY.name) if (Path(args.out) / n).exists()]
+        old = [n for n in (TELEMETRY_TLOG, SUMMARY_JSON, TRAJECTORY.name) if (Path(args.run_dir) / n).exists()]
         if old:
-            print(f"formation gcs: --out {args.out} already holds a run ({', '.join(old)}); "
+            print(f"formation gcs: --run-dir {args.run_dir} already holds a run ({', '.join(old)}); "
                   "choose another directory (nothing is overwritten)", file=sys.stderr)
             return ExitCode.USAGE
     key = None
@@ -120,15 +144,15 @@ def run(args: argparse.Namespace) -> int:
         except LinkError as exc:
             print(f"formation gcs: {exc}", file=sys.stderr)
             return ExitCode.USAGE
-    if len(set(urls)) != len(urls):
-        print(f"formation gcs: the same vehicle link is given twice: {urls}", file=sys.stderr)
+    if len(set(urls)) != len(urls):  # the same address, however it is spelled
+        print(f"formation gcs: the same vehicle link is given twice: {[str(u) for u in urls]}", file=sys.stderr)
         return ExitCode.USAGE
     try:
         from gcs.telemetry import warm_up
 
         warm_up()  # before the event loop: loading the kernels inside it would stall the links
-        return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.out, args.gcs_sysid,
-                               tuple(args.allow_sender or (255,)), args.discover_timeout, key=key,
+        return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.run_dir, args.sysid,
+                               tuple(args.allow_sender or (255,)), args.discover_timeout_s, key=key,
                                joystick_expose=args.joystick_expose, lockstep=args.lockstep,
                                keep_setpoint_timeout=args.keep_setpoint_timeout))
     except LinkError as exc:
@@ -136,8 +160,9 @@ def run(args: argparse.Namespace) -> int:
         return ExitCode.STARTUP
 
 
-async def fly(scenario, urls: list[str], autopilot: str = "auto", joystick: str | None = None,
-              forward: list[str] | None = None, out: str | None = None, gcs_sysid: int = 255,
+async def fly(scenario, urls: list[str | LinkAddress], autopilot: str = "auto",
+              joystick: str | LinkAddress | None = None, forward: list[str | LinkAddress] | None = None,
+              out: str | None = None, gcs_sysid: int = 255,
               allowed_senders: tuple[int, ...] = (255,), discover_timeout_s: float = 30.0,
               status: bool = True, key: bytes | None = None, joystick_expose: bool = False,
               lockstep: bool = False, keep_setpoint_timeout: bool = False) -> int:

@@ -1,6 +1,6 @@
 """The live terminal status line of ``formation gcs``.
 
-The run directory of ``formation gcs --out DIR`` (its files, columns and writer) is :mod:`rundir`.
+The run directory of ``formation gcs --run-dir DIR`` (its files, columns and writer) is :mod:`rundir`.
 May import: the standard library.
 """
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up .venv (if needed) and run the main demo: five simulated quadrotors, the ground station and the
-# scripted joystick of scenario 2. Extra arguments go to `formation demo` (e.g. --scenario 1).
+# scripted joystick of scenario 2. Extra arguments go to `formation demo` (e.g. `1` for scenario 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ]; then

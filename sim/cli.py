@@ -1,10 +1,10 @@
-"""``formation sim``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM.
+"""``formation sim [SCENARIO]``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM (exit 130).
 
-The only place in ``sim/`` that reads a scenario config (``--world``): it is loaded with
+The only place in ``sim/`` that reads a scenario (the positional ``SCENARIO``): it is loaded with
 :func:`scenario.load_scenario` and turned into a :class:`scenario.world.World` here, with its
 ``faults:`` timeline (applied at their simulated times, see :mod:`sim.faults`).
 
-Link impairments (``--loss``, ``--burst-loss``, ``--burst-every``, ``--delay-ms``, ``--jitter-ms``,
+Link impairments (``--loss``, ``--burst-loss-s``, ``--burst-every-s``, ``--delay-ms``, ``--jitter-ms``,
 ``--duplicate``, ``--reorder``; :mod:`sim.impair`) act on every vehicle's link, or only on those
 named by ``--impair-vehicle I`` (repeatable); seeded by ``--seed``. Their delays and outages run in
 SIMULATED time: a run at ``--speedup K`` is the same flight as one in real time.
@@ -21,30 +21,56 @@ import sys
 import threading
 from typing import Any
 
+from mavio.urls import url_type
 from rundir.schema import EVENTS_JSONL, TRAJECTORY
 from sim.impair import add_impairment_arguments, spec_from_args
+from sim.server import OUT_HINT, OUT_KINDS
+
+EXIT_STOPPED = 130  # the normal end: Ctrl-C or SIGTERM
+
+DESCRIPTION = """\
+Each vehicle is a rigid-body quadrotor with its cascaded low-level controllers behind an emulated
+ArduPilot or PX4 MAVLink interface on its own UDP port. With a SCENARIO, the vehicles stand at its
+start positions around its origin, with its obstacles, floor and scripted faults. Runs until
+stopped; --speedup runs faster than real time (link impairments act in simulated time)."""
+
+EXAMPLES = (
+    ("formation sim configs/scenario1.yaml --count 5", "five ArduCopters on UDP 14540..14544"),
+    ("formation sim --autopilot px4 --out udpout:127.0.0.1:14550",
+     "one PX4 vehicle, also streamed to a ground control station on 14550"),
+    ("formation sim configs/scenario1.yaml --loss 0.1 --delay-ms 50 --run-dir runs/truth",
+     "lossy links, the true trajectory written to runs/truth"),
+)
+
+EXIT_CODES = (
+    (2, "bad arguments, scenario, vehicle file or key file; a port already in use"),
+    (EXIT_STOPPED, "stopped by Ctrl-C or SIGTERM (the normal end of a run)"),
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", nargs="?", metavar="SCENARIO", default=None,
+                        help="scenario YAML: origin, start positions, obstacles, floor, faults (default: "
+                             "vehicles in a row at a default origin)")
     parser.add_argument("--count", type=int, default=None,
-                        help="number of vehicles (default: the --world scenario's count, else 1)")
+                        help="number of vehicles (default: the SCENARIO's count, else 1)")
     parser.add_argument("--base-port", type=int, default=14540,
                         help="vehicle i listens on UDP 127.0.0.1:BASE_PORT+i (default 14540)")
     parser.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
                         help="which autopilot to emulate (default ardupilot)")
-    parser.add_argument("--world", metavar="CONFIG", default=None,
-                        help="scenario YAML: origin, start positions, obstacles, floor")
-    parser.add_argument("--speedup", type=float, default=1.0,
+    parser.add_argument("--speedup", type=float, default=1.0, metavar="K",
                         help="simulated seconds per wall-clock second (default 1; < 1 allowed)")
     parser.add_argument("--seed", type=int, default=0, help="seed for wind gusts and sensor noise")
-    parser.add_argument("--log", metavar="DIR", default=None,
-                        help=f"write DIR/{TRAJECTORY.name} and DIR/{EVENTS_JSONL}")
+    parser.add_argument("--run-dir", metavar="DIR", default=None,
+                        help=f"write the truth: DIR/{TRAJECTORY.name} and DIR/{EVENTS_JSONL}")
     parser.add_argument("--out", metavar="URL", action="append", default=[],
-                        help="also send every vehicle's packets to udpout:HOST:PORT (repeatable)")
+                        type=url_type(OUT_KINDS, udp="udpout", hint=OUT_HINT),
+                        help="MAVLink output: also send every vehicle's packets there (repeatable); "
+                             "udpout:HOST:PORT, udpout://HOST:PORT, or MAVProxy's HOST:PORT / udp:HOST:PORT")
     parser.add_argument("--vehicle-file", metavar="YAML", default=None,
                         help="vehicle parameter file (default: the paper's hector_quadrotor)")
-    parser.add_argument("--physics-hz", type=float, default=1000.0, help="physics rate (default 1000)")
-    parser.add_argument("--ready-delay", type=float, default=2.0,
+    parser.add_argument("--physics-hz", type=float, default=1000.0, metavar="HZ", help="physics rate (default 1000)")
+    parser.add_argument("--ready-delay-s", type=float, default=2.0, metavar="S",
                         help="simulated seconds after boot until GPS/EKF are ready to arm (default 2)")
     parser.add_argument("--stream", choices=("auto", "on", "off"), default="auto",
                         help="telemetry streams at boot: auto = off for ardupilot (like ArduCopter, "
@@ -61,17 +87,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"({gps.total_sigma_h_m:.3f} m / {gps.total_sigma_v_m:.3f} m, tau {gps.tau_h_s:g} s). "
                              "The vehicles fly on the truth; velocities stay truthful "
                              f"(default {DEFAULT_POSITION_NOISE})")
-    parser.add_argument("--gps-noise", type=float, default=0.0, metavar="SIGMA_M",
+    parser.add_argument("--gps-noise-m", type=float, default=0.0, metavar="SIGMA_M",
                         help="extra white noise on reported positions, metres, on top of --position-noise and drawn "
                              "anew for every message (default 0)")
-    parser.add_argument("--gps-quantum", type=float, default=0.0, metavar="STEP_M",
-                        help="round reported positions (after --position-noise and --gps-noise) to this step, "
+    parser.add_argument("--gps-quantum-m", type=float, default=0.0, metavar="STEP_M",
+                        help="round reported positions (after --position-noise and --gps-noise-m) to this step, "
                              "metres (default 0: off)")
     parser.add_argument("--key", metavar="FILE", default=None,
                         help="MAVLink 2 signing from boot with this 32-byte key file (raw or 64 hex digits): "
                              "only correctly signed input is accepted, telemetry is signed")
     parser.add_argument("--no-faults", action="store_true",
-                        help="ignore the --world scenario's faults: timeline")
+                        help="ignore the SCENARIO's faults: timeline")
     parser.add_argument("--lockstep", action="store_true",
                         help="tests and batch runs only: once a ground station streams setpoints, simulated time "
                              "waits for it (at most --lockstep-lead-s past the newest setpoint stamp), so a busy "
@@ -106,15 +132,15 @@ def build_server(args: argparse.Namespace) -> Any:
         raise ValueError(f"--count must be in 1..254, got {count}")
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise ValueError(f"--speedup must be > 0, got {args.speedup}")
-    if args.world is not None:
+    if args.scenario is not None:
         from scenario import load_scenario
 
-        world = world_from_scenario(load_scenario(args.world))
+        world = world_from_scenario(load_scenario(args.scenario))
         if getattr(args, "no_faults", False):
             world = dataclasses.replace(world, faults=())
         if count is not None and count != world.count:
             if count > world.count:
-                raise ValueError(f"--count {count} but {args.world} places {world.count} vehicles")
+                raise ValueError(f"--count {count} but {args.scenario} places {world.count} vehicles")
             faults = tuple(f for f in world.faults if f.vehicle is None or f.vehicle < count)
             world = World(world.origin_lat_deg, world.origin_lon_deg, world.origin_alt_m,
                           world.ground_enu_m[:count], world.obstacles_enu_m, world.obstacle_radii_m,
@@ -122,11 +148,11 @@ def build_server(args: argparse.Namespace) -> Any:
     else:
         world = default_world(count if count is not None else 1)
     params = load_vehicle_params(args.vehicle_file) if args.vehicle_file else None
-    noise = TelemetryNoise(position_sigma_m=args.gps_noise, position_quantum_m=args.gps_quantum,
+    noise = TelemetryNoise(position_sigma_m=args.gps_noise_m, position_quantum_m=args.gps_quantum_m,
                            position=getattr(args, "position_noise", None) or DEFAULT_POSITION_NOISE)
     stream = {"auto": None, "on": True, "off": False}[args.stream]
-    if not (math.isfinite(args.ready_delay) and args.ready_delay >= 0):
-        raise ValueError(f"--ready-delay must be >= 0, got {args.ready_delay}")
+    if not (math.isfinite(args.ready_delay_s) and args.ready_delay_s >= 0):
+        raise ValueError(f"--ready-delay-s must be >= 0, got {args.ready_delay_s}")
     spec = spec_from_args(args)
     impair_vehicles = args.impair_vehicle
     if impair_vehicles is not None:
@@ -144,8 +170,8 @@ def build_server(args: argparse.Namespace) -> Any:
         if warn:
             print(f"formation sim: warning: {warn}", file=sys.stderr)
     return SimServer(world, autopilot=args.autopilot, base_port=args.base_port, speedup=args.speedup,
-                     seed=args.seed, log_dir=args.log, outs=args.out, params=params,
-                     physics_hz=args.physics_hz, ready_delay_s=args.ready_delay, stream_on_boot=stream,
+                     seed=args.seed, log_dir=args.run_dir, outs=args.out, params=params,
+                     physics_hz=args.physics_hz, ready_delay_s=args.ready_delay_s, stream_on_boot=stream,
                      noise=noise, impairment=spec, impair_vehicles=impair_vehicles, signing_key=key,
                      **_lockstep_kwargs(args))
 
@@ -171,8 +197,10 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, SimError, OSError) as exc:
         return _fail(str(exc))
     stop = threading.Event()
+    stopped_by: list[int] = []
 
     def _on_signal(signum: int, frame: object) -> None:
+        stopped_by.append(signum)
         stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -190,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation sim: MAVLink 2 signing on from boot, key fingerprint {server.key_fingerprint} "
               "(unsigned input is refused)", flush=True)
     if server.faults.pending:
-        print(f"formation sim: {len(server.faults.pending)} scripted fault(s) from --world", flush=True)
+        print(f"formation sim: {len(server.faults.pending)} scripted fault(s) from {args.scenario}", flush=True)
     try:
         server.run(stop)
     finally:
@@ -211,4 +239,4 @@ def run(args: argparse.Namespace) -> int:
                   f"{up['duplicated']} duplicated / {up['reordered']} reordered / {up['delayed']} delayed; "
                   f"down {down['packets']} / {down['dropped']} / {down['duplicated']} / {down['reordered']} / "
                   f"{down['delayed']}", flush=True)
-    return 0
+    return EXIT_STOPPED if stopped_by else 0

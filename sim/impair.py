@@ -247,13 +247,13 @@ def add_impairment_arguments(parser: argparse.ArgumentParser, *, what: str = "li
     g = parser.add_argument_group("link impairments (simulated time; seeded by --seed)")
     g.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help=f"drop each packet with probability P, both directions of every {what} (default 0)")
-    g.add_argument("--burst-loss", type=float, default=0.0, metavar="MEAN_S",
+    g.add_argument("--burst-loss-s", type=float, default=0.0, metavar="MEAN_S",
                    help="Gilbert-Elliott outages: the link goes dead for an exponential time with this mean "
                         "(simulated s; default 0: off)")
-    g.add_argument("--burst-every", type=float, default=30.0, metavar="S",
+    g.add_argument("--burst-every-s", type=float, default=30.0, metavar="MEAN_S",
                    help="mean time between outages, simulated s (default 30)")
-    g.add_argument("--delay-ms", type=float, default=0.0, help="one-way delay, simulated ms (default 0)")
-    g.add_argument("--jitter-ms", type=float, default=0.0,
+    g.add_argument("--delay-ms", type=float, default=0.0, metavar="MS", help="one-way delay, simulated ms (default 0)")
+    g.add_argument("--jitter-ms", type=float, default=0.0, metavar="MS",
                    help="uniform +- spread of the delay, ms (clipped at 0 delay); keeps packet order (default 0)")
     g.add_argument("--duplicate", type=float, default=0.0, metavar="P",
                    help="deliver a packet twice with probability P (default 0)")
@@ -263,10 +263,10 @@ def add_impairment_arguments(parser: argparse.ArgumentParser, *, what: str = "li
 
 def spec_from_args(args: argparse.Namespace) -> ImpairmentSpec:
     """The ImpairmentSpec of parsed flags (ValueError naming the flag)."""
-    flags = {"loss": "--loss", "burst_loss_mean_s": "--burst-loss", "burst_every_s": "--burst-every",
+    flags = {"loss": "--loss", "burst_loss_mean_s": "--burst-loss-s", "burst_every_s": "--burst-every-s",
              "delay_ms": "--delay-ms", "jitter_ms": "--jitter-ms", "duplicate": "--duplicate",
              "reorder": "--reorder"}
-    values = {"loss": args.loss, "burst_loss_mean_s": args.burst_loss, "burst_every_s": args.burst_every,
+    values = {"loss": args.loss, "burst_loss_mean_s": args.burst_loss_s, "burst_every_s": args.burst_every_s,
               "delay_ms": args.delay_ms, "jitter_ms": args.jitter_ms, "duplicate": args.duplicate,
               "reorder": args.reorder}
     for k, v in values.items():
@@ -276,5 +276,5 @@ def spec_from_args(args: argparse.Namespace) -> ImpairmentSpec:
         if values[k] > 1:
             raise ValueError(f"{flags[k]} is a probability in [0, 1], got {values[k]}")
     if values["burst_loss_mean_s"] > 0 and values["burst_every_s"] <= 0:
-        raise ValueError("--burst-every must be > 0 with --burst-loss")
+        raise ValueError("--burst-every-s must be > 0 with --burst-loss-s")
     return ImpairmentSpec(**values)

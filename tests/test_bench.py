@@ -17,7 +17,7 @@ bench_rotorpy = bench._bench("bench_rotorpy")
 
 def test_control_area_prints_table_and_writes_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert bench.main(["--quick", "--only", "control", "--json", str(out)]) == 0
+    assert bench.main(["--quick", "--only", "control", "--json-file", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Control law" in text and "Targets (issue 7)" in text
     doc = json.loads(out.read_text())

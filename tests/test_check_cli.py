@@ -140,7 +140,7 @@ def test_simulate_refuses_a_failing_scenario(touching: Path, drifting: Path, tmp
                                              capsys: pytest.CaptureFixture[str]) -> None:
     for path, check in ((touching, "contact_distance"), (drifting, "blind_flight_gcs_lost")):
         out = tmp_path / f"sim-{check}"
-        assert main(["simulate", str(path), "--out", str(out), "--no-plots", "--quiet"]) == 2
+        assert main(["simulate", str(path), "--run-dir", str(out), "--no-plots", "--quiet"]) == 2
         err = capsys.readouterr().err
         assert f"fails formation check ({check})" in err and "nothing was started" in err
         assert not out.exists()
@@ -148,7 +148,7 @@ def test_simulate_refuses_a_failing_scenario(touching: Path, drifting: Path, tmp
 
 def test_demo_refuses_a_failing_scenario(touching: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "demo"
-    assert main(["demo", "--config", str(touching), "--out", str(out), "--quiet", "--timeout", "5"]) == 2
+    assert main(["demo", str(touching), "--run-dir", str(out), "--quiet", "--timeout-s", "5"]) == 2
     err = capsys.readouterr().err
     assert "fails formation check (contact_distance)" in err and "0.900 m" in err
     assert not out.exists()  # nothing started: no run directory, no simulator log
@@ -161,8 +161,8 @@ def test_gcs_refuses_a_failing_scenario(touching: Path, drifting: Path, tmp_path
     formation = str(Path(sys.executable).with_name("formation"))
     for path, check in ((touching, "contact_distance"), (drifting, "blind_flight_gcs_lost")):
         out = tmp_path / f"gcs-{check}"
-        r = subprocess.run([formation, "gcs", str(path), "--out", str(out), "--joystick", "none",
-                            "--discover-timeout", "1", "--vehicle", "udpout:127.0.0.1:26399"],
+        r = subprocess.run([formation, "gcs", str(path), "--run-dir", str(out), "--joystick", "none",
+                            "--discover-timeout-s", "1", "--vehicle", "udpout:127.0.0.1:26399"],
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, r.stderr  # ExitCode.USAGE: bad scenario, nothing opened
         assert f"fails formation check ({check})" in r.stderr and "nothing was started" in r.stderr

@@ -32,11 +32,11 @@ def test_cli_rejects_bad_input_with_usage_code(tmp_path):
     assert r.returncode == ExitCode.USAGE and "port 'notaport' is not an integer" in r.stderr
     r = run_cli("configs/scenario1.yaml", "--vehicle", "udpout:127.0.0.1:26300", "--vehicle", "udpout:127.0.0.1:26300")
     assert r.returncode == ExitCode.USAGE and "given twice" in r.stderr
-    r = run_cli("configs/scenario1.yaml", "--gcs-sysid", "0")
-    assert r.returncode == ExitCode.USAGE and "--gcs-sysid" in r.stderr
+    r = run_cli("configs/scenario1.yaml", "--sysid", "0")
+    assert r.returncode == ExitCode.USAGE and "--sysid" in r.stderr
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "summary.json").write_text("{}")
-    r = run_cli("configs/scenario1.yaml", "--out", str(tmp_path / "old"))
+    r = run_cli("configs/scenario1.yaml", "--run-dir", str(tmp_path / "old"))
     assert r.returncode == ExitCode.USAGE and "already holds a run (summary.json)" in r.stderr
     assert (tmp_path / "old" / "summary.json").read_text() == "{}"
     r = run_cli("configs/scenario1.yaml", "--joystick", "ftp:nowhere")
@@ -53,7 +53,7 @@ def test_sigterm_midflight_holds_lands_disarms_and_exits_130(tmp_path):
 
     async def main():
         async with FakeFleet(fakes, speedup=5.0):
-            args = [FORMATION, "gcs", sc.path, "--out", str(out), "--joystick", "none"]
+            args = [FORMATION, "gcs", sc.path, "--run-dir", str(out), "--joystick", "none"]
             for k in range(5):
                 args += ["--vehicle", f"udpout:127.0.0.1:{port + k}"]
             proc = await asyncio.create_subprocess_exec(*args, stdout=asyncio.subprocess.DEVNULL,

@@ -49,14 +49,14 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 
 def start_sim(tmp: Path, port: int, autopilot: str = "ardupilot", *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([FORMATION, "sim", "--count", "5", "--world", SCENARIO, "--speedup", str(SPEEDUP),
-                             "--base-port", str(port), "--autopilot", autopilot, "--log", str(tmp / "T"), "--lockstep",
-                             *extra],
+    return subprocess.Popen([FORMATION, "sim", SCENARIO, "--count", "5", "--speedup", str(SPEEDUP),
+                             "--base-port", str(port), "--autopilot", autopilot, "--run-dir", str(tmp / "T"),
+                             "--lockstep", *extra],
                             stdout=open(tmp / "sim.out", "w"), stderr=subprocess.STDOUT)
 
 
 def gcs_cmd(tmp: Path, port: int, *extra: str) -> list[str]:
-    cmd = [FORMATION, "gcs", SCENARIO, "--out", str(tmp / "G"), "--lockstep"]
+    cmd = [FORMATION, "gcs", SCENARIO, "--run-dir", str(tmp / "G"), "--lockstep"]
     for k in range(5):
         cmd += ["--vehicle", f"udpout:127.0.0.1:{port + k}"]
     return cmd + list(extra)
@@ -227,7 +227,7 @@ def fly_silent(tmp_path: Path, port: int) -> tuple[int, Path]:
     proxy.start()
     urls = [f"udpout:127.0.0.1:{port + k}" for k in range(5)]
     urls[2] = f"udpout:127.0.0.1:{port + 10}"
-    cmd = [FORMATION, "gcs", SCENARIO, "--out", str(tmp_path / "G"), "--joystick", "none", "--lockstep"]
+    cmd = [FORMATION, "gcs", SCENARIO, "--run-dir", str(tmp_path / "G"), "--joystick", "none", "--lockstep"]
     for u in urls:
         cmd += ["--vehicle", u]
     gcs = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

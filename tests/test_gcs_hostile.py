@@ -294,7 +294,7 @@ def test_joystick_binding_is_logged_and_exposure_warns_without_signing(tmp_path,
     def events_of(out, *extra):
         p = argparse.ArgumentParser()
         cli.add_arguments(p)
-        code = cli.run(p.parse_args(["configs/scenario1.yaml", "--out", str(out), "--discover-timeout", "0.3",
+        code = cli.run(p.parse_args(["configs/scenario1.yaml", "--run-dir", str(out), "--discover-timeout-s", "0.3",
                                      "--vehicle", "udpout:127.0.0.1:36053", *extra]))
         return code, (out / "events.log").read_text()
 

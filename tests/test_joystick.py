@@ -1,5 +1,5 @@
 """``formation joystick`` without hardware: injected gamepad, a pseudo-terminal for --keyboard, and
---script against a listening UDP socket (the test plays the ground station). Fields are checked on
+a SCENARIO against a listening UDP socket (the test plays the ground station). Fields are checked on
 the wire; rates are counted in packets against the tool's own clock, with loose bounds."""
 
 from __future__ import annotations
@@ -499,7 +499,7 @@ def test_script_wall_clock_on_wire(listener, tmp_path):
     scen = scenario_file(tmp_path, [{"t_s": 1.0, "duration_s": 2.0, "velocity_m_s": [0.6, -0.9, 0.3]},
                                     {"t_s": 4.0, "duration_s": 2.0, "velocity_m_s": [-1.5, 0.0, 0.0]}],
                          deadband=0.05)
-    proc = start(["--script", str(scen), "--clock", "wall", "--speedup", "4", "--to", listener.url,
+    proc = start([str(scen), "--clock", "wall", "--speedup", "4", "--to", listener.url,
                   "--target", "1"], stderr=subprocess.PIPE, text=True)
     listener.drain_until_exit(proc)
     _, err = proc.communicate(timeout=TIMEOUT_S)
@@ -518,7 +518,7 @@ def test_script_wall_clock_on_wire(listener, tmp_path):
 
 def test_script_gcs_clock(listener, tmp_path):
     scen = scenario_file(tmp_path, [{"t_s": 2.0, "duration_s": 1.0, "velocity_m_s": [0.0, 1.5, 0.0]}])
-    proc = start(["--script", str(scen), "--to", listener.url], stderr=subprocess.PIPE, text=True)
+    proc = start([str(scen), "--to", listener.url], stderr=subprocess.PIPE, text=True)
     seg = (1000, 0, 500, 0)  # north at full speed = full forward
     try:
         # before engagement (no mission_t): neutral
@@ -553,7 +553,7 @@ def test_script_gcs_clock(listener, tmp_path):
 def test_script_sigterm_sends_neutral(listener, tmp_path):
     scen = scenario_file(tmp_path, [{"t_s": 0.0, "duration_s": 100.0, "velocity_m_s": [0.0, 0.0, 0.75]}],
                          deadband=0.0)
-    proc = start(["--script", str(scen), "--clock", "wall", "--to", listener.url], stderr=subprocess.PIPE)
+    proc = start([str(scen), "--clock", "wall", "--to", listener.url], stderr=subprocess.PIPE)
     try:
         listener.wait_manual(lambda m: m.z == 750)
         n = len(listener.manual)
@@ -576,7 +576,7 @@ def test_script_sigterm_sends_neutral(listener, tmp_path):
 def test_script_refuses_unusable_scenarios(tmp_path, capsys, listener, human, text):
     profile = human.pop("profile", [{"t_s": 0.0, "duration_s": 1.0, "velocity_m_s": [1.0, 0.0, 0.0]}])
     scen = scenario_file(tmp_path, profile, **human)
-    assert joystick.main(["--script", str(scen), "--to", listener.url]) == 2
+    assert joystick.main([str(scen), "--to", listener.url]) == 2
     assert text in capsys.readouterr().err
 
 
@@ -599,7 +599,7 @@ def test_signed_packets_verify_with_the_key(tmp_path, capsys):
     lst = Listener(key=key)
     scen = scenario_file(tmp_path, [{"t_s": 0.0, "duration_s": 0.4, "velocity_m_s": [0.0, 1.5, 0.0]}])
     try:
-        rc = joystick.main(["--script", str(scen), "--clock", "wall", "--to", lst.url, "--key", str(key_file)])
+        rc = joystick.main([str(scen), "--clock", "wall", "--to", lst.url, "--key", str(key_file)])
         while lst.poll(0.2):
             pass
     finally:
@@ -621,7 +621,7 @@ def test_wrong_key_is_rejected_and_bad_key_file(tmp_path, capsys):
     lst = Listener(key=b"\x02" * 32)
     scen = scenario_file(tmp_path, [{"t_s": 0.0, "duration_s": 0.2, "velocity_m_s": [0.0, 1.5, 0.0]}])
     try:
-        assert joystick.main(["--script", str(scen), "--clock", "wall", "--to", lst.url,
+        assert joystick.main([str(scen), "--clock", "wall", "--to", lst.url,
                               "--key", str(key_file)]) == 0
         while lst.poll(0.2):
             pass

@@ -268,7 +268,7 @@ def test_cli_position_noise_and_the_default():
     default = server("--count", "2")
     assert all(ap.position_level.name == DEFAULT_POSITION_NOISE for ap in default.autopilots)
     assert SimServer(default_world(1), quiet=True).autopilots[0].position_level.name == DEFAULT_POSITION_NOISE
-    srv = server("--count", "2", "--position-noise", "gps", "--seed", "5", "--gps-quantum", "0.25")
+    srv = server("--count", "2", "--position-noise", "gps", "--seed", "5", "--gps-quantum-m", "0.25")
     ap = srv.autopilots[1]
     assert ap.position_level is POSITION_NOISE_PRESETS["gps"]
     assert ap.position_error is not None and (ap.position_error.seed, ap.position_error.index) == (5, 1)
@@ -276,7 +276,7 @@ def test_cli_position_noise_and_the_default():
     pos = ap._reported()[0]
     assert all(abs(p / 0.25 - round(p / 0.25)) < 1e-9 for p in pos)  # the older extras still apply on top
     assert server("--position-noise", "rtk").autopilots[0].position_level.name == "rtk"
-    assert server("--gps-noise", "0.3").autopilots[0].noise.position_sigma_m == 0.3
+    assert server("--gps-noise-m", "0.3").autopilots[0].noise.position_sigma_m == 0.3
     with pytest.raises(SystemExit):
         server("--position-noise", "bogus")
 

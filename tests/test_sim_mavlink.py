@@ -640,9 +640,9 @@ def test_formation_sim_subprocess_world_log_sigterm(tmp_path, scenario1):
     log = tmp_path / "log"
     for attempt in range(5):
         port = 24900 + 20 * attempt + os.getpid() % 5 * 4
-        proc = _formation_sim("--world", str(ROOT / "configs" / "scenario1.yaml"), "--count", "3",
-                              "--base-port", str(port), "--speedup", "5", "--log", str(log),
-                              "--autopilot", "px4", "--ready-delay", "0.5",
+        proc = _formation_sim(str(ROOT / "configs" / "scenario1.yaml"), "--count", "3",
+                              "--base-port", str(port), "--speedup", "5", "--run-dir", str(log),
+                              "--autopilot", "px4", "--ready-delay-s", "0.5",
                               "--position-noise", "none")  # exact: the ground position is checked to 1 cm
         try:
             c = Client(port + 1, sysid=2)
@@ -667,7 +667,7 @@ def test_formation_sim_subprocess_world_log_sigterm(tmp_path, scenario1):
         break
     else:
         pytest.skip("no free port range for the subprocess")
-    assert proc.returncode == 0, err
+    assert proc.returncode == 130, err  # stopped by SIGTERM: the normal end of a run, as Ctrl-C
     lines = out.splitlines()
     assert lines[0].split()[:3] == ["sysid", "port", "autopilot"]
     assert lines[2].split()[:3] == ["2", str(port + 1), "px4"]
@@ -684,8 +684,7 @@ def test_formation_sim_subprocess_world_log_sigterm(tmp_path, scenario1):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--world", "no/such/file.yaml"], "cannot read file"),
-    (["--out", "tcp:1.2.3.4:5"], "udpout:HOST:PORT"),
+    (["no/such/file.yaml"], "cannot read file"),
     (["--speedup", "-2"], "speedup"),
     (["--count", "0"], "--count"),
     (["--base-port", "65535", "--count", "3"], "port range"),
@@ -819,9 +818,9 @@ def _start_subprocess(*args: str) -> tuple[subprocess.Popen, int]:
     pytest.skip("no free port range for the subprocess")
 
 
-def test_killed_run_leaves_valid_log_rows_and_sigint_exits_0(tmp_path):
+def test_killed_run_leaves_valid_log_rows_and_sigint_exits_130(tmp_path):
     log = tmp_path / "killed"
-    proc, _ = _start_subprocess("--count", "2", "--speedup", "5", "--log", str(log))
+    proc, _ = _start_subprocess("--count", "2", "--speedup", "5", "--run-dir", str(log))
     time.sleep(1.0)
     proc.kill()
     proc.communicate(timeout=10)
@@ -834,7 +833,7 @@ def test_killed_run_leaves_valid_log_rows_and_sigint_exits_0(tmp_path):
     proc, _ = _start_subprocess("--count", "1", "--speedup", "2")
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
+    assert proc.returncode == 130, err
     assert "stopped at t =" in out
 
 

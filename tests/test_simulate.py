@@ -97,7 +97,7 @@ def test_leader_only_feedforward_flies_but_slowly(tmp_path: Path) -> None:
 
 
 def test_cli_exit_codes(tmp_path: Path) -> None:
-    assert main(["simulate", str(ROOT / "configs" / "scenario1.yaml"), "--out", str(tmp_path / "a"),
+    assert main(["simulate", str(ROOT / "configs" / "scenario1.yaml"), "--run-dir", str(tmp_path / "a"),
                  "--no-plots", "--quiet"]) == 0
     assert main(["simulate", str(tmp_path / "missing.yaml"), "--quiet"]) == 2
 

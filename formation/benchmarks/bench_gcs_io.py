@@ -27,7 +27,7 @@ of the position it was computed from, so latency = kernel arrival of the setpoin
 minus the moment the vehicle sent that position: an upper bound of arrival-to-departure inside the
 ground station (it adds two loopback hops, tens of microseconds).
 
-Two measurements: (1) the nominal load, 50 Hz telemetry and a 50 Hz loop (``--hz``): message rate,
+Two measurements: (1) the nominal load, 50 Hz telemetry and a 50 Hz loop (``--rate-hz``): message rate,
 loss and latency p50 / p99 over repeats; (2) a ramp of the telemetry rate (the loop stays at 50 Hz)
 to the highest total message rate received without loss: every message sent arrives within 0.5 s
 after the sender stops (kernel drops and an unread backlog both count as lost), and no backlog builds
@@ -38,7 +38,7 @@ Then, to say where the time goes, (3) each stage of our receive path and of the 
 the same datagrams (:func:`breakdown`). ``--pyspy FILE`` / ``--profile FILE`` sample a single
 ``--vehicles`` trial.
 
-    .venv/bin/python -m benchmarks.bench_gcs_io [--quick] [--vehicles 200] [--hz 50] [--seconds 5]
+    .venv/bin/python -m formation.benchmarks.bench_gcs_io [--quick] [--vehicles 200] [--rate-hz 50] [--duration-s 5]
 """
 
 from __future__ import annotations
@@ -938,15 +938,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--vehicles", type=int, default=None, help="one trial of each ground station at this size")
-    ap.add_argument("--hz", type=float, default=LOOP_HZ, help="telemetry rate per vehicle for --vehicles")
-    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--rate-hz", type=float, default=LOOP_HZ, help="telemetry rate per vehicle for --vehicles")
+    ap.add_argument("--duration-s", type=float, default=3.0)
     ap.add_argument("--impl", choices=("ours", "mavutil", "both"), default="both")
     ap.add_argument("--profile", metavar="FILE", help="cProfile the ground station of --vehicles into FILE.IMPL")
     ap.add_argument("--pyspy", metavar="FILE", help="py-spy the ground station of --vehicles into FILE.IMPL (raw)")
     a = ap.parse_args()
     if a.vehicles:
         for impl in (("mavutil", "ours") if a.impl == "both" else (a.impl,)):
-            t = trial(impl, a.vehicles, a.hz, a.seconds, f"{a.profile}.{impl}" if a.profile else None,
+            t = trial(impl, a.vehicles, a.rate_hz, a.duration_s, f"{a.profile}.{impl}" if a.profile else None,
                       f"{a.pyspy}.{impl}" if a.pyspy else None)
             print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in t.items()})
         return 0

@@ -79,27 +79,27 @@ async def receive(links: int, seconds: float) -> tuple[list, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rate", type=float, default=10000.0, help="combined messages per second")
+    ap.add_argument("--rate-hz", type=float, default=10000.0, help="combined messages per second")
     ap.add_argument("--links", type=int, default=5)
-    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--duration-s", type=float, default=5.0)
     a = ap.parse_args()
     start_at = time.time() + 1.0
-    procs = [mp.Process(target=sender, args=(BASE_PORT + k, k + 1, a.rate / a.links, a.seconds, start_at))
+    procs = [mp.Process(target=sender, args=(BASE_PORT + k, k + 1, a.rate_hz / a.links, a.duration_s, start_at))
              for k in range(a.links)]
     for p in procs:
         p.start()
     try:
-        stats, lost, elapsed = asyncio.run(receive(a.links, a.seconds + 1.0))
+        stats, lost, elapsed = asyncio.run(receive(a.links, a.duration_s + 1.0))
     finally:
         for p in procs:
-            p.join(timeout=a.seconds + 10)
+            p.join(timeout=a.duration_s + 10)
             if p.is_alive():
                 p.terminate()
     total = sum(s[1] for s in stats)
-    print(f"links={a.links} target={a.rate:.0f} msg/s for {a.seconds:g} s")
+    print(f"links={a.links} target={a.rate_hz:.0f} msg/s for {a.duration_s:g} s")
     for url, n, bad in stats:
         print(f"  {url}: received {n} (bad {bad})")
-    print(f"received {total} messages, lost {lost} (by sequence gaps), {total / a.seconds:.0f} msg/s average")
+    print(f"received {total} messages, lost {lost} (by sequence gaps), {total / a.duration_s:.0f} msg/s average")
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 spread between runs. The ground station paces its loop by the vehicles' clock, so the times should
 agree within a few percent.
 
-    .venv/bin/python benchmarks/bench_gcs_speedup.py [--speedups 1 5] [--config configs/scenario1.yaml]
+    .venv/bin/python -m formation.benchmarks.bench_gcs_speedup [configs/scenario1.yaml] [--speedups 1 5]
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speedups", type=float, nargs="+", default=[1.0, 5.0])
-    ap.add_argument("--config", default="configs/scenario1.yaml")
+    ap.add_argument("scenario", nargs="?", metavar="SCENARIO", default="configs/scenario1.yaml")
     ap.add_argument("--autopilot", default="ardupilot", choices=("ardupilot", "px4"))
     ap.add_argument("--base-port", type=int, default=26800)
     a = ap.parse_args()
@@ -27,7 +27,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for k, sp in enumerate(a.speedups):
             t0 = time.monotonic()
-            r = run_demo(Path(a.config), Path(tmp) / f"x{sp:g}", autopilot=a.autopilot, speedup=sp,
+            r = run_demo(Path(a.scenario), Path(tmp) / f"x{sp:g}", autopilot=a.autopilot, speedup=sp,
                          base_port=a.base_port + 20 * k, joystick_port=a.base_port + 20 * k + 15, progress=False)
             wall = time.monotonic() - t0
             s = r.summary

@@ -2,7 +2,7 @@
 
 1. ``formation simulate configs/scenario1.yaml --model quadrotor`` (in-process: the control law
    driving the quadrotor simulator, no network), wall time median [min..max] over repeats.
-2. ``formation demo --scenario 1`` (simulator, ground station and joystick as separate processes on
+2. ``formation demo 1`` (simulator, ground station and joystick as separate processes on
    loopback UDP) at speed-up 1 (the reference), then at increasing ``--speedup`` until the outcome
    no longer matches the reference. "Matches" means: the same mission_complete, every waypoint time
    within 5 % of the reference, the same contact and bound-violation counts, max_bound_ratio on the
@@ -63,7 +63,7 @@ def simulate(repeats: int) -> dict:
         for k in range(repeats):
             out = Path(tmp) / f"sim{k}"
             code, wall, tail = _run(_formation_cmd() + ["simulate", str(SCENARIO), "--model", "quadrotor",
-                                                        "--out", str(out), "--no-plots", "--quiet"], 600)
+                                                        "--run-dir", str(out), "--no-plots", "--quiet"], 600)
             if code != 0:
                 return {"area": "mission", "kind": "simulate", "error": f"exit {code}: {tail.strip()}"}
             walls.append(wall)
@@ -80,7 +80,7 @@ def simulate(repeats: int) -> dict:
 def demo_once(speedup: float, timeout_s: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-demo-") as tmp:
         out = Path(tmp) / "demo"
-        cmd = _formation_cmd() + ["demo", "--scenario", "1", "--speedup", f"{speedup:g}", "--out", str(out),
+        cmd = _formation_cmd() + ["demo", "1", "--speedup", f"{speedup:g}", "--run-dir", str(out),
                                   "--base-port", str(DEMO_BASE_PORT), "--joystick-port", str(DEMO_JOYSTICK_PORT),
                                   "--quiet"]
         code, wall, tail = _run(cmd, timeout_s)
@@ -128,7 +128,7 @@ def demo_available() -> str | None:
 
 
 def demo_ramp(speedups: tuple[float, ...], timeout_s: float) -> dict:
-    row = {"area": "mission", "kind": "demo", "command": "formation demo --scenario 1 --speedup K"}
+    row = {"area": "mission", "kind": "demo", "command": "formation demo 1 --speedup K"}
     reason = demo_available()
     if reason is not None:
         row["skipped"] = reason
@@ -167,7 +167,7 @@ def _brief(r: dict, ref: dict | None) -> dict:
 def run(quick: bool = False) -> list[dict]:
     rows = [simulate(1 if quick else 3)]
     if quick:
-        rows.append({"area": "mission", "kind": "demo", "command": "formation demo --scenario 1 --speedup K",
+        rows.append({"area": "mission", "kind": "demo", "command": "formation demo 1 --speedup K",
                      "skipped": "not in --quick (the speed-up 1 reference alone is a full mission in real time)"})
     else:
         rows.append(demo_ramp((1.0, 2.0, 5.0, 10.0, 20.0, 50.0), timeout_s=400.0))

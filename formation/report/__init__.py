@@ -1,7 +1,7 @@
 """``formation report``: plots of a run directory in the style of the paper's figures 5-19, and an
 offline HTML report.
 
-A run directory (from ``formation simulate``, ``formation gcs --out`` or the demo) holds
+A run directory (from ``formation simulate``, ``formation gcs --run-dir`` or the demo) holds
 ``trajectory.csv``, ``edges.csv``, ``commands.csv``, ``summary.json`` and ``scenario.yaml``
 (:mod:`rundir.schema`). Only ``trajectory.csv`` is required: every other file that is missing removes
 the plots (or the decorations: obstacles, waypoints) that need it, and the report says so.
@@ -45,6 +45,23 @@ __all__ = [
     "plot_edge_errors", "plot_human", "plot_leader_vs_centroid", "plot_paths_3d", "plot_snapshots", "read_csv",
     "run", "snapshot_indices", "write_plots", "write_report_html",
 ]
+
+
+DESCRIPTION = """\
+Draws the plots of a run directory written by formation simulate, gcs --run-dir or demo in the style
+of the paper's figures (paths in 3D, snapshots, edge errors in their bounds, commands, the human's
+input), and with --html an offline report.html showing them all."""
+
+EXAMPLES = (
+    ("formation report runs/gcs", "the PNG plots, next to the CSV files"),
+    ("formation report runs/s1 --html --title 'scenario 1'", "and report.html"),
+)
+
+EXIT_CODES = (
+    (0, "plots written"),
+    (2, "bad arguments, or not a run directory (no trajectory.csv) or an unreadable one"),
+    (130, "Ctrl-C"),
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

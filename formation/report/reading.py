@@ -88,7 +88,7 @@ def load_run(run_dir: str | Path) -> RunData:
     tp = d / TRAJECTORY.name
     if not tp.exists():
         raise RunDataError(tp, "file not found: this is not a run directory (formation simulate, "
-                               "formation gcs --out and formation demo write one)")
+                               "formation gcs --run-dir and formation demo write one)")
     c = read_csv(tp, TRAJECTORY.columns)
     vid = _ids(tp, c["id"], "id")
     xyz = np.stack([c["x_m"], c["y_m"], c["z_m"]], axis=1)
