@@ -1,5 +1,5 @@
 # Scenario 2 of the paper: scenario 1 plus scripted human velocity commands (figure 14).
-# The human profile is mission time after engagement; `formation joystick --script` replays it.
+# The human profile is mission time after engagement; `formation joystick configs/scenario2.yaml` replays it.
 # Everything else is scenario 1 (see configs/scenario1.yaml for what changed from the paper).
 name: scenario2
 description: Scenario 1 with a human pushing the leader south on leg 1 and west on leg 3.

@@ -10,7 +10,7 @@
 - ``supervisor`` bound ratio, pair distance, geofence, stale telemetry, mode -> warn / hold / land
 - ``loop``       control ticks paced by the vehicles' clock
 - ``mission``    the state machine, the control tick and the safe-state procedure
-- ``status``     the live status line (the run directory of ``--out`` is :mod:`rundir`)
+- ``status``     the live status line (the run directory of ``--run-dir`` is :mod:`rundir`)
 - ``cli``        ``formation gcs`` arguments and exit codes
 
 May import: ``control`` (the law), ``scenario``, ``mavio``, ``rundir``, the standard library, numpy,

@@ -149,34 +149,34 @@ def url_type(accept: Collection[str] = KINDS, *, udp: str = "udpin", hint: str =
 
 # -- the two grammars ----------------------------------------------------------------------------
 
-def _port(name: str, s: str) -> int:
+def _port(name: str, s: str, form: str) -> int:
     if not s.isdigit() or not s.isascii():
-        raise UrlError(f"{name}: port {s!r} is not an integer")
+        raise UrlError(f"{name}: port {s!r} is not an integer (expected {form})")
     port = int(s)
     if not 1 <= port <= 65535:
         raise UrlError(f"{name}: port {port} out of range 1..65535")
     return port
 
 
-def _host(name: str, host: str) -> str:
+def _host(name: str, host: str, form: str) -> str:
     if not _HOST.match(host):
-        raise UrlError(f"{name}: {host!r} is not an IPv4 address or a host name")
+        raise UrlError(f"{name}: {host!r} is not an IPv4 address or a host name (expected {form})")
     return host
 
 
-def _network(name: str, kind: str, scheme: str, host: str, port_s: str) -> LinkAddress:
-    port = _port(name, port_s)
+def _network(name: str, kind: str, scheme: str, host: str, port_s: str, form: str) -> LinkAddress:
+    port = _port(name, port_s, form)
     if kind in LISTENING:
         if not host:
             raise UrlError(f"{name}: no address to listen on (0.0.0.0 for every interface, 127.0.0.1 "
                            "for this machine only)")
     else:
         if not host:
-            raise UrlError(f"{name}: no destination host")
+            raise UrlError(f"{name}: no destination host (expected {form})")
         if host == "0.0.0.0":
             raise UrlError(f"{name}: 0.0.0.0 is every interface: one can listen on it, not send to it "
                            "(use 127.0.0.1 or the other end's address)")
-    return LinkAddress(kind, host=_host(name, host), port=port, scheme=scheme)
+    return LinkAddress(kind, host=_host(name, host, form), port=port, scheme=scheme)
 
 
 def _split_hostport(name: str, rest: str, form: str) -> tuple[str, str]:
@@ -205,9 +205,9 @@ def _parse_mavsdk(u: str, name: str) -> LinkAddress:
         listen = host in ("", "0.0.0.0")
         kind = {("udp", True): "udpin", ("udp", False): "udpout", ("tcp", True): "tcpin",
                 ("tcp", False): "tcp"}[(scheme, listen)]
-        return _network(name, kind, scheme, "0.0.0.0" if listen else host, port_s)
+        return _network(name, kind, scheme, "0.0.0.0" if listen else host, port_s, f"{scheme}://HOST:PORT")
     kind = {"udpin": "udpin", "udpout": "udpout", "tcpin": "tcpin", "tcpout": "tcp"}[scheme]
-    return _network(name, kind, scheme, host, port_s)
+    return _network(name, kind, scheme, host, port_s, f"{scheme}://HOST:PORT")
 
 
 def _parse_pymavlink(u: str, name: str, udp: str, expected: str) -> LinkAddress:
@@ -217,7 +217,7 @@ def _parse_pymavlink(u: str, name: str, udp: str, expected: str) -> LinkAddress:
             host, port_s = _split_hostport(name, u[len(scheme) + 1:], f"{scheme}:HOST:PORT")
             if kind in LISTENING and not host:
                 host = "0.0.0.0"  # pymavlink binds ('', port): every interface
-            return _network(name, kind, scheme, host, port_s)
+            return _network(name, kind, scheme, host, port_s, f"{scheme}:HOST:PORT")
     head = u.split(":", 1)[0]
     if head in _PYMAVLINK_OTHER and ":" in u:
         raise UrlError(f"{name}: pymavlink's {head}: links ({_PYMAVLINK_OTHER[head]}) are not supported; "
@@ -230,7 +230,7 @@ def _parse_pymavlink(u: str, name: str, udp: str, expected: str) -> LinkAddress:
                        "port is /dev/ttyUSB0,57600 or the like)")
     if u.count(":") == 1 and u.rpartition(":")[2].isdigit():  # pymavlink: a bare HOST:PORT is udp
         host, port_s = _split_hostport(name, u, "HOST:PORT")
-        return _network(name, udp, "", "0.0.0.0" if udp in LISTENING and not host else host, port_s)
+        return _network(name, udp, "", "0.0.0.0" if udp in LISTENING and not host else host, port_s, "HOST:PORT")
     raise UrlError(f"{name}: unknown link type; {expected}")
 
 

@@ -5,7 +5,7 @@ the scenario's geodetic origin); velocities are world-frame (mission ENU) in m/s
 seconds; which clock it counts is said per file below. Column names carry their unit (``_m``,
 ``_m_s``, ``_s``); ``id``, ``i`` and ``j`` are vehicle indices (0 = the leader, system id - 1).
 
-Three writers make run directories (``formation gcs --out``, ``formation sim --log`` and
+Three writers make run directories (``formation gcs --run-dir``, ``formation sim --run-dir`` and
 ``formation simulate``) and ``formation demo`` assembles one from the first two; the readers are the
 figures (:mod:`rundir.figures`), ``formation report``, the demo and ``formation bench faults``.
 
@@ -33,9 +33,9 @@ class CsvFile:
 TRAJECTORY = CsvFile("trajectory.csv", ("t_s", "id", "x_m", "y_m", "z_m"))
 """Positions, one row per vehicle and logged time, time-major.
 
-- ``formation gcs --out``: the ground station's estimates at every control tick of the engaged window
+- ``formation gcs --run-dir``: the ground station's estimates at every control tick of the engaged window
   (up to the start of landing); ``t_s`` is mission time in the vehicles' clock, 0 = engagement.
-- ``formation sim --log``: the true state every ``1/log_rate_hz`` simulated seconds from boot;
+- ``formation sim --run-dir``: the true state every ``1/log_rate_hz`` simulated seconds from boot;
   ``t_s`` is simulated time (the vehicles' clock), so engagement is at the ground station's
   ``t_engage_vehicle_s`` (summary.json).
 - ``formation simulate`` and the demo's top level: the truth, mission time, 0 = engagement.
@@ -98,9 +98,9 @@ HUMAN_PNG = "human.png"
 
 # ``formation demo``: the subdirectories and process logs beside the truth run at its top level
 DEMO_TRUTH_DIR = "truth"
-"""The simulator's ``--log`` directory (trajectory.csv in simulated time, events.jsonl)."""
+"""The simulator's ``--run-dir`` directory (trajectory.csv in simulated time, events.jsonl)."""
 DEMO_GCS_DIR = "gcs"
-"""The ground station's ``--out`` directory."""
+"""The ground station's ``--run-dir`` directory."""
 DEMO_SIM_LOG = "sim.log"
 DEMO_GCS_LOG = "gcs.log"
 DEMO_JOYSTICK_LOG = "joystick.log"

@@ -1,7 +1,7 @@
 """The writers of a run directory (file names and columns: :mod:`rundir.schema`).
 
-- :class:`RunDirWriter`: ``formation gcs --out``, streaming, row by row while flying;
-- :class:`TruthLogWriter`: ``formation sim --log``, whole-line ``os.write`` calls so that a killed
+- :class:`RunDirWriter`: ``formation gcs --run-dir``, streaming, row by row while flying;
+- :class:`TruthLogWriter`: ``formation sim --run-dir``, whole-line ``os.write`` calls so that a killed
   simulator leaves only complete rows;
 - :func:`write_trajectory_csv`, :func:`write_edges_csv`, :func:`write_commands_csv`: whole tables at
   once from arrays (``formation simulate``, the demo's truth run);

@@ -65,10 +65,10 @@ def test_every_kind_has_a_spelling_in_the_table():
 
 
 @pytest.mark.parametrize("url, message", [
-    ("udpout:127.0.0.1:x", r"^'udpout:127.0.0.1:x': port 'x' is not an integer$"),
+    ("udpout:127.0.0.1:x", r"^'udpout:127.0.0.1:x': port 'x' is not an integer \(expected udpout:HOST:PORT\)$"),
     ("tcp:127.0.0.1:70000", r"port 70000 out of range 1\.\.65535"),
     ("udpin:127.0.0.1:0", r"port 0 out of range"),
-    ("udpout::14540", r"^'udpout::14540': no destination host$"),
+    ("udpout::14540", r"^'udpout::14540': no destination host \(expected udpout:HOST:PORT\)$"),
     ("udpout:0.0.0.0:14540", r"0\.0\.0\.0 is every interface: one can listen on it, not send to it"),
     ("udpout://0.0.0.0:14540", r"0\.0\.0\.0 is every interface"),
     ("udpin://:14540", r"no address to listen on \(0\.0\.0\.0 for every interface"),  # as mavsdk_server
@@ -191,3 +191,51 @@ def test_udpbcast_link_broadcasts_then_locks_on_to_the_first_sender():
     assert got == [3]
     assert stray == b""
     assert peer == ("127.0.0.1", port_other)
+
+
+@pytest.mark.parametrize("spelling, baud, rtscts", [
+    ("{dev}", 115200, False),  # pymavlink's default baud
+    ("serial://{dev}:57600", 57600, False),
+    ("serial_flowcontrol://{dev}:921600", 921600, True),
+])
+def test_serial_spellings_open_the_tty_at_their_baud_and_flow_control(spelling, baud, rtscts):
+    import os
+    import termios
+
+    from mavio.urls import SERIAL_BAUDS
+
+    master, slave = os.openpty()
+    dev = os.ttyname(slave)
+
+    async def main():
+        got = []
+        link = await open_link(spelling.format(dev=dev), on_message=lambda lk, m: got.append(m.get_srcSystem()))
+        attrs = termios.tcgetattr(link._fd)
+        os.write(master, _vehicle_frame(5))
+        await asyncio.sleep(0.2)
+        link.close()
+        return got, attrs
+
+    try:
+        got, attrs = asyncio.run(main())
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert got == [5]
+    assert attrs[4] == attrs[5] == SERIAL_BAUDS[baud]
+    assert bool(attrs[2] & termios.CRTSCTS) == rtscts
+
+
+def test_a_scenarios_vehicle_links_are_checked_by_the_loader(tmp_path):
+    from pathlib import Path
+
+    from scenario import ConfigError, load_scenario
+
+    src = (Path(__file__).resolve().parents[1] / "configs" / "scenario1.yaml").read_text()
+    good = src.replace("  count: 5\n", "  count: 5\n  links: [udpout:127.0.0.1:14540, 'udp://127.0.0.1:14541', "
+                                       "'tcp://10.0.0.3:5760', 'tcpin:0.0.0.0:5770', /dev/ttyUSB0]\n")
+    (tmp_path / "good.yaml").write_text(good)
+    assert len(load_scenario(tmp_path / "good.yaml").vehicles.links) == 5
+    (tmp_path / "bad.yaml").write_text(good.replace("'udp://127.0.0.1:14541'", "'udp:14541'"))
+    with pytest.raises(ConfigError, match=r"vehicles\.links\[1\].*'udp:14541': expected udp:HOST:PORT"):
+        load_scenario(tmp_path / "bad.yaml")

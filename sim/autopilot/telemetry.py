@@ -86,7 +86,7 @@ class TelemetryNoise:
     (LOCAL_POSITION_NED, GLOBAL_POSITION_INT, GPS_RAW_INT, VFR_HUD altitude) is truth + that error;
     velocities stay truthful; the vehicle's own controllers keep using the truth.
 
-    On top of it, the older per-message extras (``--gps-noise`` / ``--gps-quantum``): white noise on
+    On top of it, the older per-message extras (``--gps-noise-m`` / ``--gps-quantum-m``): white noise on
     position, velocity and attitude drawn for every message from the vehicle's generator (seeded, but a
     new draw per message, so not a function of simulated time alone), and reported positions rounded to
     ``position_quantum_m``.
