@@ -105,8 +105,9 @@ def configure(p: argparse.ArgumentParser, module: ModuleType, summary: str) -> N
 
 def subcommand_parser(name: str) -> argparse.ArgumentParser:
     """The whole parser of one subcommand (``"sim"``, ``"bench faults"``), as ``formation NAME`` builds it."""
-    key = tuple(name.split())
-    module_name, summary = NESTED[key] if key in NESTED else SUBCOMMANDS[name]  # type: ignore[index]
+    words = name.split()
+    nested = (words[0], words[1]) if len(words) == 2 else None
+    module_name, summary = NESTED[nested] if nested in NESTED else SUBCOMMANDS[name]
     p = Parser(prog=f"formation {name}")
     configure(p, importlib.import_module(module_name), summary)
     return p
