@@ -246,7 +246,7 @@ def plot_snapshots(run: RunData, path: Path, count: int = 12) -> Path:
             ax.add_patch(Circle((cen[ti, a], cen[ti, b]), radius, fill=False, ec="0.45", lw=1.0))
             if pairs:
                 segs = np.array([[p[i, [a, b]], p[j, [a, b]]] for i, j in pairs])
-                ax.add_collection(LineCollection(segs, colors="0.25", linewidths=0.7))
+                ax.add_collection(LineCollection(list(segs), colors="0.25", linewidths=0.7))
             ax.scatter(p[:, a], p[:, b], c=colors, s=9, zorder=3)
             ax.set_xlim(lo[0], hi[0])
             ax.set_ylim(lo[b], hi[b])

@@ -106,15 +106,15 @@ def load_run(run_dir: str | Path) -> RunData:
     # a header-only optional file is what a run that stopped before engagement leaves: say so and
     # draw the rest rather than refuse the whole report
     ep = d / EDGES.name
-    c = read_csv(ep, EDGES.columns, allow_no_rows=True) if ep.exists() else None
-    if c is not None and len(c["t_s"]) == 0:
+    ec = read_csv(ep, EDGES.columns, allow_no_rows=True) if ep.exists() else None
+    if ec is not None and len(ec["t_s"]) == 0:
         notes.append(f"{EDGES.name} has no data rows: no edge-error plot")
-    elif c is not None:
-        i = _ids(ep, c["i"], "i")
-        j = _ids(ep, c["j"], "j")
+    elif ec is not None:
+        i = _ids(ep, ec["i"], "i")
+        j = _ids(ep, ec["j"], "j")
         pair_key = i * 100_000 + j  # one scalar per (i, j) so the pivot stays vectorized
-        vals = np.stack([c["error_m"], c["distance_m"], c["rho_low_m"], c["rho_up_m"]], axis=1)
-        et, keys, arr = _pivot(ep, c["t_s"], pair_key, vals)
+        vals = np.stack([ec["error_m"], ec["distance_m"], ec["rho_low_m"], ec["rho_up_m"]], axis=1)
+        et, keys, arr = _pivot(ep, ec["t_s"], pair_key, vals)
         run.edge_times = et
         run.edge_pairs = np.stack([keys // 100_000, keys % 100_000], axis=1)
         run.edge_error, run.edge_distance = arr[..., 0], arr[..., 1]
@@ -124,18 +124,18 @@ def load_run(run_dir: str | Path) -> RunData:
         notes.append(f"{EDGES.name} is missing: no edge-error plot, snapshot edges from {SCENARIO_YAML}")
 
     cp = d / COMMANDS.name
-    c = read_csv(cp, COMMANDS.columns, allow_no_rows=True) if cp.exists() else None
-    if c is not None and len(c["t_s"]) == 0:
+    cc = read_csv(cp, COMMANDS.columns, allow_no_rows=True) if cp.exists() else None
+    if cc is not None and len(cc["t_s"]) == 0:
         notes.append(f"{COMMANDS.name} has no data rows: no velocity-command or human-command plots")
-    elif c is not None:
-        vid = _ids(cp, c["id"], "id")
-        v = np.stack([c["vx_m_s"], c["vy_m_s"], c["vz_m_s"]], axis=1)
-        ct, _, arr = _pivot(cp, c["t_s"], vid, v, key_order=ids)
+    elif cc is not None:
+        vid = _ids(cp, cc["id"], "id")
+        v = np.stack([cc["vx_m_s"], cc["vy_m_s"], cc["vz_m_s"]], axis=1)
+        ct, _, arr = _pivot(cp, cc["t_s"], vid, v, key_order=ids)
         run.command_times, run.commands = ct, arr
         # the human columns repeat on every row of a time: take the first row of each time
-        _, first = np.unique(c["t_s"], return_index=True)
-        run.human = np.stack([c["human_x_m_s"], c["human_y_m_s"], c["human_z_m_s"]], axis=1)[first]
-        run.human_weight = c["human_weight"][first]
+        _, first = np.unique(cc["t_s"], return_index=True)
+        run.human = np.stack([cc["human_x_m_s"], cc["human_y_m_s"], cc["human_z_m_s"]], axis=1)[first]
+        run.human_weight = cc["human_weight"][first]
     else:
         notes.append(f"{COMMANDS.name} is missing: no velocity-command or human-command plots")
 
