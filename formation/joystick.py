@@ -9,11 +9,26 @@ second. ``--key FILE`` signs every outgoing packet (MAVLink 2 signing, link id 0
 
 Sources:
 
-* gamepad (default): pygame-ce / SDL2 joystick ``--device`` through the mapping file
-  ``--mapping`` (default ``configs/joystick.yaml``: left stick = x/y, right stick = z/r).
-  Unplugged: a few neutral packets, then nothing (the ground station's stale-input deadman takes
-  over) and exit 3. ``--show-axes`` prints the raw axes and buttons to help write a mapping.
-* ``--keyboard``: arrows or WASD = x/y, R/F or PageUp/PageDown = up/down, Q/E = yaw, space =
+* gamepad (default): pygame-ce / SDL2 joystick ``--device``. The pad file ``--mapping`` (default
+  ``configs/joystick.yaml``) says which raw axis is each stick direction; ``--stick-mode`` says what
+  each stick does, as QGroundControl's transmitter modes (x = pitch / forward, y = roll / right,
+  z = throttle / climb, r = yaw; :mod:`formation.joystick_mapping` has the table):
+
+  ==== =================================== ===================================
+  mode left stick (up/down, left/right)    right stick (up/down, left/right)
+  ==== =================================== ===================================
+  1    forward/back (x), yaw (r)           climb/descend (z), right/left (y)
+  2    climb/descend (z), yaw (r)          forward/back (x), right/left (y)
+  3    forward/back (x), right/left (y)    climb/descend (z), yaw (r)
+  4    climb/descend (z), right/left (y)   forward/back (x), yaw (r)
+  ==== =================================== ===================================
+
+  Mode 2 is the default, as in QGroundControl; the layout before it (translation on the left stick,
+  climb and yaw on the right) is Mode 3. Unplugged: a few neutral packets, then nothing (the ground
+  station's stale-input deadman takes over) and exit 3. ``--show-axes`` prints the raw axes and
+  buttons to help write a pad file.
+* ``--keyboard``: fixed keys, whatever ``--stick-mode`` (a terminal has no sticks): arrows or WASD =
+  forward/back/left/right (x/y), R/F or PageUp/PageDown = climb/descend (z), Q/E = yaw (r), space =
   neutral; a key counts as held while the terminal auto-repeats it and returns to neutral
   shortly after it is released.
 * ``--script SCENARIO``: replays ``human.profile`` of a scenario file. At mission time t the
@@ -54,7 +69,16 @@ from collections.abc import Callable
 from typing import Any, TextIO
 
 from formation.joystick_link import JoystickLink, parse_to_url
-from formation.joystick_mapping import NEUTRAL, Mapping, MappingError, Stick, load_mapping
+from formation.joystick_mapping import (
+    DEFAULT_STICK_MODE,
+    NEUTRAL,
+    STICK_MODES,
+    Mapping,
+    MappingError,
+    Stick,
+    describe_stick_mode,
+    load_mapping,
+)
 from formation.joystick_sources import (
     End,
     GamepadDevice,
@@ -84,7 +108,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="our system id (default 255, ArduPilot's MAV_GCS_SYSID)")
     p.add_argument("--rate-hz", type=float, default=25.0, metavar="HZ", help="MANUAL_CONTROL rate (default 25)")
     p.add_argument("--mapping", default=None, metavar="FILE",
-                   help="gamepad mapping YAML (default configs/joystick.yaml)")
+                   help="gamepad file: the raw axis of each stick direction (default configs/joystick.yaml)")
+    p.add_argument("--stick-mode", type=int, choices=sorted(STICK_MODES), default=None, metavar="{1,2,3,4}",
+                   help="what each gamepad stick does, QGroundControl's transmitter modes (default "
+                        f"{DEFAULT_STICK_MODE}); forward = MANUAL_CONTROL x, sideways (right) = y, climb = z, "
+                        "yaw = r. " + " ".join(f"Mode {m}: {describe_stick_mode(m)}." for m in STICK_MODES)
+                        + " Gamepad only: the --keyboard keys are fixed (arrows/WASD forward/back/left/right, "
+                          "R/F climb/descend, Q/E yaw)")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--keyboard", action="store_true", help="read the keys of this terminal instead of a gamepad")
     src.add_argument("--script", default=None, metavar="SCENARIO",
@@ -192,9 +222,9 @@ def _send_stop_neutral(link: JoystickLink, target: int, rate_hz: float) -> None:
 
 def _check_mapping_fits(mapping: Mapping, device: GamepadDevice) -> None:
     n_axes = len(device.axes())
-    for name, a in mapping.axes.items():
+    for name, a in mapping.sticks.items():
         if a.axis >= n_axes:
-            raise MappingError(mapping.path, f"axes.{name}.axis",
+            raise MappingError(mapping.path, f"sticks.{name}.axis",
                                f"axis {a.axis}, but {device.name!r} has {n_axes} axes (0..{n_axes - 1})")
     n_buttons = len(device.buttons())
     if mapping.deadman_button is not None and mapping.deadman_button >= n_buttons:
@@ -218,6 +248,8 @@ def _make_source(args: argparse.Namespace, device_opener: DeviceOpener, err: Tex
     """The chosen input; raises ValueError (usage), NoDeviceError or OSError (terminal)."""
     if args.mapping is not None and (args.script is not None or args.keyboard):
         err.write("formation joystick: note: --mapping is for a gamepad; ignored\n")
+    if args.stick_mode is not None and (args.script is not None or args.keyboard):
+        err.write("formation joystick: note: --stick-mode is for a gamepad (the keyboard's keys are fixed); ignored\n")
     if args.script is not None:
         from scenario import load_scenario
 
@@ -235,14 +267,15 @@ def _make_source(args: argparse.Namespace, device_opener: DeviceOpener, err: Tex
         source = KeyboardSource()
         err.write(f"formation joystick: {KeyboardSource.HELP}\n")
         return source
-    mapping = load_mapping(args.mapping)
+    mapping = load_mapping(args.mapping, DEFAULT_STICK_MODE if args.stick_mode is None else args.stick_mode)
     device = device_opener(args.device)
     try:
         _check_mapping_fits(mapping, device)
     except MappingError:
         device.close()
         raise
-    err.write(f"formation joystick: gamepad {device.name!r} with mapping {mapping.path}\n")
+    err.write(f"formation joystick: gamepad {device.name!r} with {mapping.path}, stick mode {mapping.stick_mode} "
+              f"({describe_stick_mode(mapping.stick_mode)})\n")
     return GamepadSource(device, mapping)
 
 

@@ -1,9 +1,27 @@
-"""Stick values and the gamepad mapping file (``configs/joystick.yaml``) of ``formation joystick``.
+"""``formation joystick``'s stick values, gamepad file (``configs/joystick.yaml``) and QGroundControl stick modes.
 
-A mapping says which raw device axis drives each MANUAL_CONTROL axis (x forward, y right, z up,
-r yaw), whether it is inverted, the deadband, and an optional deadman button. Raw axes are in
-[-1, 1] as SDL2 reports them (stick up / left is negative). Every problem names the file and the
-key; unknown keys are errors.
+Two things make a gamepad's MANUAL_CONTROL:
+
+- the pad file says which raw device axis is each physical stick direction (``sticks.left_x``,
+  ``left_y``, ``right_x``, ``right_y``), whether it is inverted so that stick right and stick up
+  (away from you) read +1, the deadband, and an optional deadman button. Raw axes are in [-1, 1]
+  as SDL2 reports them (stick up / left is negative). Every problem names the file and the key;
+  unknown keys are errors.
+- the stick mode says what each stick does, as QGroundControl's transmitter modes 1-4
+  (``JoystickConfigController::_setStickPositions`` and ``Joystick::_mapFunctionMode``), Mode 2 by
+  default as in QGroundControl (``FirmwarePlugin::defaultJoystickTXMode``). The functions become the
+  MANUAL_CONTROL axes as QGroundControl sends them (``Vehicle::sendJoystickDataThreadSafe``):
+  x = pitch (stick up = forward), y = roll (right), z = throttle (up = climb; centred = 500 = hold
+  altitude), r = yaw (right = clockwise; the ground station range-checks it and keeps the heading).
+
+==== ============== ============== ============== ==============
+mode left stick up   left stick x   right stick up right stick x
+==== ============== ============== ============== ==============
+1    pitch (x)      yaw (r)        throttle (z)   roll (y)
+2    throttle (z)   yaw (r)        pitch (x)      roll (y)
+3    pitch (x)      roll (y)       throttle (z)   yaw (r)
+4    throttle (z)   roll (y)       pitch (x)      yaw (r)
+==== ============== ============== ============== ==============
 """
 
 from __future__ import annotations
@@ -16,19 +34,45 @@ from typing import Any
 
 from scenario.yamlfile import KeyedFileError, read_yaml
 
-AXES = ("x", "y", "z", "r")
+AXES = ("x", "y", "z", "r")  # MANUAL_CONTROL: forward, right, climb, yaw
+STICKS = ("left_x", "left_y", "right_x", "right_y")  # physical stick directions, +1 = right / up
 NEUTRAL_Z = 500
+
+#: QGroundControl's transmitter modes: MANUAL_CONTROL axis -> the stick direction that drives it
+STICK_MODES: dict[int, dict[str, str]] = {
+    1: {"x": "left_y", "y": "right_x", "z": "right_y", "r": "left_x"},
+    2: {"x": "right_y", "y": "right_x", "z": "left_y", "r": "left_x"},
+    3: {"x": "left_y", "y": "left_x", "z": "right_y", "r": "right_x"},
+    4: {"x": "right_y", "y": "left_x", "z": "left_y", "r": "right_x"},
+}
+DEFAULT_STICK_MODE = 2
+_FUNCTION = {"x": "forward", "y": "sideways", "z": "climb", "r": "yaw"}
+
+
+def describe_stick_mode(mode: int) -> str:
+    """What each stick does in ``mode``: "left stick up/down = climb, left/right = yaw; right stick ..."."""
+    by_stick = {stick: axis for axis, stick in stick_mode_axes(mode).items()}
+    return "; ".join(f"{side} stick up/down = {_FUNCTION[by_stick[side + '_y']]}, "
+                     f"left/right = {_FUNCTION[by_stick[side + '_x']]}" for side in ("left", "right"))
+
+
+def stick_mode_axes(mode: int) -> dict[str, str]:
+    """MANUAL_CONTROL axis -> stick direction of QGroundControl's Mode ``mode``; ValueError unless 1..4."""
+    if isinstance(mode, bool) or mode not in STICK_MODES:
+        raise ValueError(f"stick mode must be 1, 2, 3 or 4 (QGroundControl's transmitter modes), got {mode!r}")
+    return STICK_MODES[mode]
+
 
 # Mirrors configs/joystick.yaml (a test keeps them equal); used when the file is not shipped,
 # e.g. in a non-editable install that has no configs/ folder.
 DEFAULT_MAPPING: dict[str, Any] = {
     "deadband": 0.08,
     "deadman_button": None,
-    "axes": {
-        "x": {"axis": 1, "invert": True},
-        "y": {"axis": 0, "invert": False},
-        "z": {"axis": 4, "invert": True},
-        "r": {"axis": 3, "invert": False},
+    "sticks": {
+        "left_x": {"axis": 0, "invert": False},
+        "left_y": {"axis": 1, "invert": True},
+        "right_x": {"axis": 3, "invert": False},
+        "right_y": {"axis": 4, "invert": True},
     },
 }
 
@@ -86,15 +130,31 @@ class AxisMap:
 
 @dataclass(frozen=True)
 class Mapping:
+    """A gamepad (its ``sticks``: physical direction -> raw axis) flown in QGroundControl's ``stick_mode``."""
+
     path: str
-    axes: dict[str, AxisMap]  # keys: x, y, z, r
+    sticks: dict[str, AxisMap]  # keys: left_x, left_y, right_x, right_y
     deadman_button: int | None
+    stick_mode: int = DEFAULT_STICK_MODE
+
+    def __post_init__(self) -> None:
+        stick_mode_axes(self.stick_mode)  # 1..4 or ValueError
 
     def max_axis(self) -> int:
-        return max(a.axis for a in self.axes.values())
+        return max(a.axis for a in self.sticks.values())
+
+    def stick_values(self, raw_axes: Sequence[float]) -> dict[str, float]:
+        """Raw device axes -> each stick direction in [-1, 1] (+1 = right / up), inverted and deadbanded."""
+        out = {}
+        for name, a in self.sticks.items():
+            v = float(raw_axes[a.axis]) if a.axis < len(raw_axes) else 0.0
+            v = clamp(-v if a.invert else v, -1.0, 1.0)
+            out[name] = apply_deadband(v, a.deadband)
+        return out
 
     def apply(self, raw_axes: Sequence[float], buttons: Sequence[bool]) -> Stick:
-        """Raw device state -> stick. Neutral (buttons still reported) while the deadman is released."""
+        """Raw device state -> MANUAL_CONTROL through the stick mode. Neutral (buttons still reported) while
+        the deadman is released."""
         mask = 0
         for i, pressed in enumerate(buttons[:16]):
             if pressed:
@@ -103,11 +163,8 @@ class Mapping:
             held = self.deadman_button < len(buttons) and bool(buttons[self.deadman_button])
             if not held:
                 return Stick(buttons=mask)
-        unit = {}
-        for name, a in self.axes.items():
-            v = float(raw_axes[a.axis]) if a.axis < len(raw_axes) else 0.0
-            v = clamp(-v if a.invert else v, -1.0, 1.0)
-            unit[name] = apply_deadband(v, a.deadband)
+        stick = self.stick_values(raw_axes)
+        unit = {axis: stick[direction] for axis, direction in stick_mode_axes(self.stick_mode).items()}
         return stick_from_unit(unit["x"], unit["y"], unit["z"], unit["r"], mask)
 
 
@@ -138,36 +195,43 @@ def _check_keys(path: str | Path, where: str, data: Any, allowed: set[str], requ
     return data
 
 
-def parse_mapping(raw: Any, path: str | Path = "<memory>") -> Mapping:
-    top = _check_keys(path, "", raw, {"deadband", "deadman_button", "axes"}, {"axes"})
+def parse_mapping(raw: Any, path: str | Path = "<memory>", stick_mode: int = DEFAULT_STICK_MODE) -> Mapping:
+    """A pad file's content -> :class:`Mapping` flown in ``stick_mode`` (ValueError unless 1..4)."""
+    stick_mode_axes(stick_mode)
+    if isinstance(raw, dict) and "axes" in raw:
+        raise MappingError(path, "axes", "the per-function axes (x, y, z, r) of older mapping files are gone: give "
+                                         "sticks.left_x, left_y, right_x, right_y (the raw axis of each stick, "
+                                         "inverted so that right and up read +1); what each stick does is the "
+                                         "QGroundControl stick mode, formation joystick --stick-mode 1-4 (default 2)")
+    top = _check_keys(path, "", raw, {"deadband", "deadman_button", "sticks"}, {"sticks"})
     deadband = _number(path, "deadband", top.get("deadband", 0.0), 0.0, 1.0)
     deadman = top.get("deadman_button")
     if deadman is not None:
         deadman = _index(path, "deadman_button", deadman)
-    axes_raw = _check_keys(path, "axes", top["axes"], set(AXES), set(AXES))
-    axes: dict[str, AxisMap] = {}
-    for name in AXES:
-        where = f"axes.{name}"
-        a = _check_keys(path, where, axes_raw[name], {"axis", "invert", "deadband"}, {"axis"})
+    sticks_raw = _check_keys(path, "sticks", top["sticks"], set(STICKS), set(STICKS))
+    sticks: dict[str, AxisMap] = {}
+    for name in STICKS:
+        where = f"sticks.{name}"
+        a = _check_keys(path, where, sticks_raw[name], {"axis", "invert", "deadband"}, {"axis"})
         invert = a.get("invert", False)
         if not isinstance(invert, bool):
             raise MappingError(path, f"{where}.invert", f"must be true or false, got {invert!r}")
         band = _number(path, f"{where}.deadband", a["deadband"], 0.0, 1.0) if "deadband" in a else deadband
-        axes[name] = AxisMap(_index(path, f"{where}.axis", a["axis"]), invert, band)
+        sticks[name] = AxisMap(_index(path, f"{where}.axis", a["axis"]), invert, band)
     used: dict[int, str] = {}
-    for name, a in axes.items():
-        if a.axis in used:
-            raise MappingError(path, f"axes.{name}.axis", f"axis {a.axis} is already used by axes.{used[a.axis]}")
-        used[a.axis] = name
-    return Mapping(str(path), axes, deadman)
+    for name, am in sticks.items():
+        if am.axis in used:
+            raise MappingError(path, f"sticks.{name}.axis", f"axis {am.axis} is already used by sticks.{used[am.axis]}")
+        used[am.axis] = name
+    return Mapping(str(path), sticks, deadman, stick_mode)
 
 
-def load_mapping(path: str | Path | None = None) -> Mapping:
-    """Read a mapping file; ``None`` means the default file (or the built-in default if it is absent)."""
+def load_mapping(path: str | Path | None = None, stick_mode: int = DEFAULT_STICK_MODE) -> Mapping:
+    """Read a pad file; ``None`` means the default file (or the built-in default if it is absent)."""
     if path is None:
         p = default_mapping_path()
         if not p.is_file():
-            return parse_mapping(DEFAULT_MAPPING, "<built-in default mapping>")
+            return parse_mapping(DEFAULT_MAPPING, "<built-in default mapping>", stick_mode)
     else:
         p = Path(path)
-    return parse_mapping(read_yaml(p, MappingError), p)
+    return parse_mapping(read_yaml(p, MappingError), p, stick_mode)

@@ -29,9 +29,11 @@ from formation.joystick_link import mission_t_of
 from formation.joystick_mapping import (
     DEFAULT_MAPPING,
     NEUTRAL,
+    STICK_MODES,
     MappingError,
     Stick,
     default_mapping_path,
+    describe_stick_mode,
     load_mapping,
     parse_mapping,
 )
@@ -173,15 +175,19 @@ def listener():
 def test_default_mapping_file_equals_builtin_default():
     assert yaml.safe_load(default_mapping_path().read_text()) == DEFAULT_MAPPING
     m = load_mapping(None)
-    assert {k: (a.axis, a.invert) for k, a in m.axes.items()} == {"x": (1, True), "y": (0, False),
-                                                                  "z": (4, True), "r": (3, False)}
+    assert {k: (a.axis, a.invert) for k, a in m.sticks.items()} == {"left_x": (0, False), "left_y": (1, True),
+                                                                    "right_x": (3, False), "right_y": (4, True)}
     assert m.deadman_button is None
+    assert m.stick_mode == 2  # QGroundControl's default transmitter mode
+
+
+# the pad of the old per-function mapping tests, flown in Mode 3 (left stick x/y, right stick z/r: their layout)
+PAD = {"left_x": {"axis": 0}, "left_y": {"axis": 1, "invert": True}, "right_x": {"axis": 3},
+       "right_y": {"axis": 4, "invert": True}}
 
 
 def test_mapping_deadband_and_inversion():
-    m = parse_mapping({"deadband": 0.1, "axes": {"x": {"axis": 1, "invert": True}, "y": {"axis": 0},
-                                                 "z": {"axis": 4, "invert": True},
-                                                 "r": {"axis": 3, "deadband": 0.5}}})
+    m = parse_mapping({"deadband": 0.1, "sticks": {**PAD, "right_x": {"axis": 3, "deadband": 0.5}}}, stick_mode=3)
     axes = [0.05, -0.55, 0.0, 0.75, -1.0]
     s = m.apply(axes, [False, True])
     assert s.x == 500  # stick up half (SDL -0.55) -> inverted +0.55 -> (0.55 - 0.1) / 0.9
@@ -194,8 +200,7 @@ def test_mapping_deadband_and_inversion():
 
 
 def test_mapping_deadman_button():
-    m = parse_mapping({"deadman_button": 2, "axes": {"x": {"axis": 1, "invert": True}, "y": {"axis": 0},
-                                                     "z": {"axis": 4, "invert": True}, "r": {"axis": 3}}})
+    m = parse_mapping({"deadman_button": 2, "sticks": PAD}, stick_mode=3)
     axes = [1.0, -1.0, 0.0, 0.0, 0.0]
     released = m.apply(axes, [True, False, False])
     assert (released.x, released.y, released.z, released.r) == (0, 0, 500, 0)
@@ -204,17 +209,92 @@ def test_mapping_deadman_button():
     assert (held.x, held.y, held.buttons) == (1000, 1000, 0b100)
 
 
+# the stick modes: the same raw gamepad state through each of QGroundControl's Modes 1-4. Raw SDL axes
+# (Linux pad: 0 left-x, 1 left-y, 3 right-x, 4 right-y; up is negative): left stick right 0.5 and up 0.25,
+# right stick left 0.75 and fully down; no deadband, so the numbers go straight through.
+RAW = [0.5, -0.25, 0.0, -0.75, 1.0, 0.0]  # -> left_x +0.5, left_y +0.25, right_x -0.75, right_y -1.0
+
+
+@pytest.mark.parametrize("mode, expected", [
+    (1, (250, -750, 0, 500)),      # x = left up/down, y = right left/right, z = right up/down, r = left left/right
+    (2, (-1000, -750, 625, 500)),  # x = right up/down, y = right left/right, z = left up/down, r = left left/right
+    (3, (250, 500, 0, -750)),      # x = left up/down, y = left left/right, z = right up/down, r = right left/right
+    (4, (-1000, 500, 625, -750)),  # x = right up/down, y = left left/right, z = left up/down, r = right left/right
+])
+def test_stick_modes_map_raw_axes_to_manual_control(mode, expected):
+    m = parse_mapping({**DEFAULT_MAPPING, "deadband": 0.0}, stick_mode=mode)
+    s = m.apply(RAW, [])
+    # x forward (pitch), y right (roll), z 0..1000 with 500 = hold altitude (throttle), r yaw
+    assert (s.x, s.y, s.z, s.r) == expected
+    assert m.stick_values(RAW) == {"left_x": 0.5, "left_y": 0.25, "right_x": -0.75, "right_y": -1.0}
+
+
+def test_default_stick_mode_is_2_and_a_bad_one_is_refused(listener, capsys):
+    assert load_mapping(None).stick_mode == 2
+    pad = FakeGamepad()
+    pad.set(axes={1: -1.0})  # left stick fully up
+    src = joystick._make_source(joystick_args("--to", listener.url), lambda i: pad, sys.stderr)
+    assert src.sample(0.0).stick.z == 1000  # climb: Mode 2 (Mode 3, the old layout, would fly forward)
+    assert "stick mode 2 (left stick up/down = climb, left/right = yaw; right stick up/down = forward" in \
+        capsys.readouterr().err
+    for bad in (["--stick-mode", "5"], ["--stick-mode", "0"], ["--stick-mode", "two"]):
+        with pytest.raises(SystemExit) as exc:
+            joystick.main(["--to", listener.url, *bad], device_opener=lambda i: pad)
+        assert exc.value.code == 2
+        assert "--stick-mode: invalid" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="stick mode must be 1, 2, 3 or 4"):
+        load_mapping(None, stick_mode=5)
+    assert listener.poll(0.2) == []  # nothing was sent
+
+
+def test_stick_mode_is_for_the_gamepad_only(listener, capsys):
+    pad = FakeGamepad()
+    pad.set(axes={1: -1.0})
+    src = joystick._make_source(joystick_args("--to", listener.url, "--stick-mode", "3"), lambda i: pad, sys.stderr)
+    assert src.sample(0.0).stick.x == 1000  # Mode 3: left stick up = forward
+    src = joystick._make_source(joystick_args("--script", "configs/scenario2.yaml", "--stick-mode", "1"),
+                                lambda i: pad, sys.stderr)
+    assert "--stick-mode is for a gamepad (the keyboard's keys are fixed); ignored" in capsys.readouterr().err
+
+
+def test_help_and_readme_say_what_each_stick_does():
+    out = subprocess.run([PY, "-m", "formation.cli", "joystick", "--help"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=TIMEOUT_S)
+    assert out.returncode == 0
+    text = " ".join(out.stdout.split())  # argparse wraps the help text
+    readme = (ROOT / "README.md").read_text()
+    names = {"x": "forward/back (x)", "y": "right/left (y)", "z": "climb/descend (z)", "r": "yaw (r)"}
+    for mode, axes in STICK_MODES.items():
+        assert f"Mode {mode}: {describe_stick_mode(mode)}." in text
+        by_stick = {stick: names[axis] for axis, stick in axes.items()}
+        row = " | ".join(by_stick[k] for k in ("left_y", "left_x", "right_y", "right_x"))
+        assert f"| {mode}{' (default)' if mode == 2 else ''} | {row} |" in readme
+
+
+def joystick_args(*argv: str):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    joystick.add_arguments(p)
+    return p.parse_args(list(argv))
+
+
+S = "left_x: {axis: 0}, left_y: {axis: 1}, right_x: {axis: 3}"  # three of the four stick directions
+
+
 @pytest.mark.parametrize("text, key", [
-    ("deadzone: 0.1\naxes: {}\n", "deadzone"),
-    ("axes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 4}}\n", "axes.r"),
-    ("axes: {x: {axis: one}, y: {axis: 0}, z: {axis: 4}, r: {axis: 3}}\n", "axes.x.axis"),
-    ("axes: {x: {axis: 1}, y: {axis: 0, invert: yes please}, z: {axis: 4}, r: {axis: 3}}\n", "axes.y.invert"),
-    ("axes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 4, gain: 2}, r: {axis: 3}}\n", "axes.z.gain"),
-    ("axes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 4}, r: {axis: 3}, q: {axis: 5}}\n", "axes.q"),
-    ("deadband: 1.5\naxes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 4}, r: {axis: 3}}\n", "deadband"),
-    ("deadman_button: -1\naxes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 4}, r: {axis: 3}}\n", "deadman_button"),
-    ("axes: {x: {axis: 1}, y: {axis: 1}, z: {axis: 4}, r: {axis: 3}}\n", "axes.y.axis"),
-    ("axes: [1, 2\n", ""),
+    ("deadzone: 0.1\nsticks: {}\n", "deadzone"),
+    (f"sticks: {{{S}}}\n", "sticks.right_y"),
+    ("sticks: {left_x: {axis: one}, left_y: {axis: 1}, right_x: {axis: 3}, right_y: {axis: 4}}\n",
+     "sticks.left_x.axis"),
+    (f"sticks: {{{S}, right_y: {{axis: 4, invert: yes please}}}}\n", "sticks.right_y.invert"),
+    (f"sticks: {{{S}, right_y: {{axis: 4, gain: 2}}}}\n", "sticks.right_y.gain"),
+    (f"sticks: {{{S}, right_y: {{axis: 4}}, throttle: {{axis: 5}}}}\n", "sticks.throttle"),
+    (f"deadband: 1.5\nsticks: {{{S}, right_y: {{axis: 4}}}}\n", "deadband"),
+    (f"deadman_button: -1\nsticks: {{{S}, right_y: {{axis: 4}}}}\n", "deadman_button"),
+    (f"sticks: {{{S}, right_y: {{axis: 1}}}}\n", "sticks.right_y.axis"),
+    ("axes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 4}, r: {axis: 3}}\n", "axes"),  # the old per-function file
+    ("sticks: [1, 2\n", ""),
 ])
 def test_mapping_errors_name_file_and_key(tmp_path, text, key):
     p = tmp_path / "pad.yaml"
@@ -260,12 +340,12 @@ class FakeGamepad:
 
 def test_mapping_error_through_cli_exit_2(tmp_path, capsys, listener):
     p = tmp_path / "pad.yaml"
-    p.write_text("axes: {x: {axis: 1}, y: {axis: 0}, z: {axis: 9}, r: {axis: 3}}\n")
+    p.write_text("sticks: {left_x: {axis: 0}, left_y: {axis: 1}, right_x: {axis: 3}, right_y: {axis: 9}}\n")
     pad = FakeGamepad(n_axes=6)
     rc = joystick.main(["--to", listener.url, "--mapping", str(p)], device_opener=lambda i: pad)
     err = capsys.readouterr().err
     assert rc == 2
-    assert f"{p}: axes.z.axis: axis 9" in err and "6 axes" in err
+    assert f"{p}: sticks.right_y.axis: axis 9" in err and "6 axes" in err
     assert pad.closed
     assert listener.poll(0.2) == []  # nothing was sent
 
@@ -293,8 +373,8 @@ def test_no_device_real_backend_exit_3(listener):
 
 def test_gamepad_fields_on_wire_and_unplug(listener, tmp_path):
     mapping = tmp_path / "pad.yaml"
-    mapping.write_text("deadband: 0.1\ndeadman_button: 4\naxes:\n  x: {axis: 1, invert: true}\n"
-                       "  y: {axis: 0}\n  z: {axis: 4, invert: true}\n  r: {axis: 3}\n")
+    mapping.write_text("deadband: 0.1\ndeadman_button: 4\nsticks:\n  left_x: {axis: 0}\n"
+                       "  left_y: {axis: 1, invert: true}\n  right_x: {axis: 3}\n  right_y: {axis: 4, invert: true}\n")
     pad = FakeGamepad()
     result: list[int] = []
     t = threading.Thread(target=lambda: result.append(joystick.main(
@@ -306,15 +386,17 @@ def test_gamepad_fields_on_wire_and_unplug(listener, tmp_path):
         first = listener.wait_manual(lambda m: True)
         assert stick_of(first) == NEUTRAL_T
         pad.set(buttons={4: True})
-        m = listener.wait_manual(lambda m: m.x != 0)
-        assert stick_of(m) == (1000, 500, 500, -250)  # z inside the deadband; r (0.325-0.1)/0.9
+        m = listener.wait_manual(lambda m: m.z != 500)
+        # the default Mode 2: left stick up = climb (z), left x = yaw (r), right y = forward (x, inside the
+        # deadband), right x = sideways (y): -(0.325 - 0.1) / 0.9
+        assert stick_of(m) == (0, -250, 1000, 500)
         assert m.buttons == 1 << 4
         assert m.target == 3
         assert m.get_srcSystem() == 255 and m.get_srcComponent() == 190
         assert listener.raw_manual[-1][0] == 0xFD  # MAVLink 2 frame
         pad.set(axes={1: 0.0, 0: 0.0, 4: -1.0, 3: 0.0})
-        m = listener.wait_manual(lambda m: m.z != 500)
-        assert stick_of(m) == (0, 0, 1000, 0)
+        m = listener.wait_manual(lambda m: m.x != 0)
+        assert stick_of(m) == (1000, 0, 500, 0)  # right stick fully up: full forward
         pad.connected = False
         n_before = len(listener.manual)
         listener.drain_until_exit(t)
@@ -342,7 +424,7 @@ def test_failing_driver_counts_as_unplugged():
 
     src = GamepadSource(pad, load_mapping(None))
     pad.set(axes={0: 1.0})
-    assert src.sample(0.0).stick.y == 1000 and src.sample(0.0).end is None
+    assert src.sample(0.0).stick.r == 1000 and src.sample(0.0).end is None  # left stick right: yaw in Mode 2
     pad.axes = broken  # type: ignore[method-assign]
     sample = src.sample(0.1)
     assert sample.stick == NEUTRAL and sample.end is not None and sample.end.code == 3
