@@ -181,9 +181,7 @@ def vehicle_urls(server: SimServer) -> list[str]:
     return [f"udpout:{server.host}:{server.port_of(i)}" for i in range(server.n)]
 
 
-def _flight_links(scenario: Scenario, vehicles: Sequence[str] | SimServer | None) -> list[str]:
-    if vehicles is None:  # as `formation gcs` without --vehicle
-        return list(scenario.vehicles.links) or [f"udpout:127.0.0.1:{14540 + i}" for i in range(scenario.n_vehicles)]
+def _flight_links(vehicles: Sequence[str] | SimServer) -> list[str]:
     if isinstance(vehicles, str):
         raise ValueError(f"vehicles must be a list of link URLs or a simulator, got the string {vehicles!r}")
     if isinstance(vehicles, Sequence):
@@ -191,7 +189,7 @@ def _flight_links(scenario: Scenario, vehicles: Sequence[str] | SimServer | None
     return vehicle_urls(vehicles)
 
 
-async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer | None = None, *,
+async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer, *,
                               run_dir: str | Path | None = None, autopilot: str = "auto",
                               joystick: str | None = None, joystick_expose: bool = False,
                               forward: Sequence[str] = (), gcs_sysid: int = 255,
@@ -206,7 +204,8 @@ async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | 
 
     >>> import asyncio, formation
     >>> async def main():
-    ...     return await formation.fly_formation_async("configs/scenario1.yaml", discover_timeout_s=1.0)
+    ...     links = [f"udpout:127.0.0.1:{14540 + i}" for i in range(5)]
+    ...     return await formation.fly_formation_async("configs/scenario1.yaml", links, discover_timeout_s=1.0)
     >>> asyncio.run(main())
     <ExitCode.STARTUP: 3>
     """
@@ -216,7 +215,7 @@ async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | 
 
     sc = _scenario(scenario)
     require_flyable(sc)
-    urls = _flight_links(sc, vehicles)
+    urls = _flight_links(vehicles)
     if len(urls) != sc.n_vehicles:
         raise ValueError(f"vehicles: {len(urls)} links for the {sc.n_vehicles} vehicles of {sc.name}; "
                          "give one per vehicle")
@@ -243,7 +242,7 @@ async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | 
     return ExitCode(code)
 
 
-def fly_formation(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer | None = None, *,
+def fly_formation(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer, *,
                   run_dir: str | Path | None = None, autopilot: str = "auto", joystick: str | None = None,
                   joystick_expose: bool = False, forward: Sequence[str] = (), gcs_sysid: int = 255,
                   allowed_senders: Sequence[int] = (255,), discover_timeout_s: float = 30.0,
@@ -252,8 +251,8 @@ def fly_formation(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer | 
     """Fly the formation over MAVLink with the ground station (``formation gcs``); blocks until it is over.
 
     ``vehicles``: one link URL per vehicle in any order (told apart by system id; ``udpout:H:P``,
-    ``udpin:H:P``, ``tcp:H:P``, ``DEVICE,BAUD``), or a simulator from :func:`simulated_vehicles`; None
-    means the scenario's ``vehicles.links``, else ``udpout:127.0.0.1:14540+i``. It discovers the vehicles,
+    ``udpin:H:P``, ``tcp:H:P``, ``DEVICE,BAUD``; a scenario may list them as ``vehicles.links``), or a
+    simulator from :func:`simulated_vehicles`. It discovers the vehicles,
     sets their setpoint timeouts, arms, takes off, flies the mission, lands and disarms. Returns the
     :class:`gcs.mission.ExitCode`: OK (0) mission complete and all landed, ABORTED (1) a safety action
     landed everyone, STARTUP (3) nothing flew, NOT_LANDED (4), INTERRUPTED (130, Ctrl-C after landing).
@@ -281,6 +280,13 @@ def fly_formation(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer | 
     >>> summary["mission_complete"], summary["max_bound_ratio"] < 1
     (True, True)
     """
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        pass  # no loop running: this call runs one
+    else:
+        raise RuntimeError("fly_formation blocks until the flight is over; inside a running event loop, "
+                           "await fly_formation_async(...) instead")
     from gcs.telemetry import warm_up
 
     warm_up()  # before the event loop (see fly_formation_async)

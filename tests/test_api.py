@@ -24,13 +24,15 @@ def _loaded_after(code: str) -> list[str]:
              f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(HEAVY)!r}))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    return eval(out.stdout)  # a printed list of module names
+    return eval(out.stdout.splitlines()[-1])  # the printed list of module names
 
 
 def test_import_formation_loads_no_simulator_ground_station_plots_or_numba() -> None:
     assert _loaded_after("import formation") == []
     # the readers and the scenario loader of the API do not pull them in either
     assert _loaded_after("import formation\nformation.load_scenario\nformation.RunDir\nformation.check_scenario") == []
+    # `formation check` through the CLI neither
+    assert _loaded_after("from formation.cli import main\nassert main(['check', 'configs/scenario1.yaml']) == 0") == []
     # ... while the ground station does (the probe itself works)
     assert "gcs" in _loaded_after("import formation.api\nimport gcs.cli")
 
@@ -100,6 +102,12 @@ def test_flight_arguments_are_refused_before_anything_opens(tmp_path: Path) -> N
     with pytest.raises(ValueError, match=r"already holds a run \(summary.json\)"):
         asyncio.run(formation.fly_formation_async(sc, links, run_dir=tmp_path))
     assert (tmp_path / "summary.json").read_text() == "{}"
+
+    async def inside_a_loop() -> None:
+        formation.fly_formation(sc, links)
+
+    with pytest.raises(RuntimeError, match="await fly_formation_async"):
+        asyncio.run(inside_a_loop())
     with pytest.raises(ValueError, match="model must be"):
         formation.simulate_scenario(sc, tmp_path / "s", model="rigid")
     assert not (tmp_path / "s").exists()
