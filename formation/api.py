@@ -216,9 +216,8 @@ async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | 
     sc = _scenario(scenario)
     require_flyable(sc)
     urls = _flight_links(vehicles)
-    if len(urls) != sc.n_vehicles:
-        raise ValueError(f"vehicles: {len(urls)} links for the {sc.n_vehicles} vehicles of {sc.name}; "
-                         "give one per vehicle")
+    if not urls:
+        raise ValueError(f"vehicles: no link for the {sc.n_vehicles} vehicles of {sc.name}")
     if len(set(urls)) != len(urls):
         raise ValueError(f"vehicles: the same link is given twice: {urls}")
     if autopilot not in ("auto", "ardupilot", "px4"):
@@ -250,9 +249,9 @@ def fly_formation(scenario: ScenarioLike, vehicles: Sequence[str] | SimServer, *
                   status: bool = False) -> ExitCode:
     """Fly the formation over MAVLink with the ground station (``formation gcs``); blocks until it is over.
 
-    ``vehicles``: one link URL per vehicle in any order (told apart by system id; ``udpout:H:P``,
-    ``udpin:H:P``, ``tcp:H:P``, ``DEVICE,BAUD``; a scenario may list them as ``vehicles.links``), or a
-    simulator from :func:`simulated_vehicles`. It discovers the vehicles,
+    ``vehicles``: the link URLs, usually one per vehicle, in any order (vehicles are told apart by system
+    id; ``udpout:H:P``, ``udpin:H:P``, ``tcp:H:P``, ``DEVICE,BAUD``; a scenario may list them as
+    ``vehicles.links``), or a simulator from :func:`simulated_vehicles`. It discovers the vehicles,
     sets their setpoint timeouts, arms, takes off, flies the mission, lands and disarms. Returns the
     :class:`gcs.mission.ExitCode`: OK (0) mission complete and all landed, ABORTED (1) a safety action
     landed everyone, STARTUP (3) nothing flew, NOT_LANDED (4), INTERRUPTED (130, Ctrl-C after landing).

@@ -92,8 +92,8 @@ def test_flight_arguments_are_refused_before_anything_opens(tmp_path: Path) -> N
         formation.fly_formation(sc, links[:4] + ["udpout:127.0.0.1:x"])
     with pytest.raises(ValueError, match="the same link is given twice"):
         formation.fly_formation(sc, links[:4] + links[:1])
-    with pytest.raises(ValueError, match="4 links for the 5 vehicles"):
-        formation.fly_formation(sc, links[:4])
+    with pytest.raises(ValueError, match="no link for the 5 vehicles"):
+        formation.fly_formation(sc, [])
     with pytest.raises(ValueError, match="list of link URLs"):
         formation.fly_formation(sc, "udpout:127.0.0.1:14540")
     with pytest.raises(ValueError, match="not a loopback address"):
