@@ -13,6 +13,7 @@ import argparse
 import asyncio
 import logging
 import sys
+from collections.abc import Sequence
 
 from mavio.urls import KINDS, LinkAddress, url_type
 
@@ -160,8 +161,8 @@ def run(args: argparse.Namespace) -> int:
         return ExitCode.STARTUP
 
 
-async def fly(scenario, urls: list[str | LinkAddress], autopilot: str = "auto",
-              joystick: str | LinkAddress | None = None, forward: list[str | LinkAddress] | None = None,
+async def fly(scenario, urls: Sequence[str | LinkAddress], autopilot: str = "auto",
+              joystick: str | LinkAddress | None = None, forward: Sequence[str | LinkAddress] | None = None,
               out: str | None = None, gcs_sysid: int = 255,
               allowed_senders: tuple[int, ...] = (255,), discover_timeout_s: float = 30.0,
               status: bool = True, key: bytes | None = None, joystick_expose: bool = False,

@@ -238,9 +238,7 @@ def test_default_stick_mode_is_2_and_a_bad_one_is_refused(listener, capsys):
     assert "stick mode 2 (left stick up/down = climb, left/right = yaw; right stick up/down = forward" in \
         capsys.readouterr().err
     for bad in (["--stick-mode", "5"], ["--stick-mode", "0"], ["--stick-mode", "two"]):
-        with pytest.raises(SystemExit) as exc:
-            joystick.main(["--to", listener.url, *bad], device_opener=lambda i: pad)
-        assert exc.value.code == 2
+        assert joystick.main(["--to", listener.url, *bad], device_opener=lambda i: pad) == 2
         assert "--stick-mode: invalid" in capsys.readouterr().err
     with pytest.raises(ValueError, match="stick mode must be 1, 2, 3 or 4"):
         load_mapping(None, stick_mode=5)
