@@ -175,11 +175,9 @@ def test_px4_offboard_global_int_setpoints_and_loss_to_hold(sim):
     msg = m2.MAVLink_set_position_target_global_int_message(0, 1, 1, m2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                                             0b1101_1111_1000, int(round(lat * 1e7)),
                                                             int(round(lon * 1e7)), 6.0, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert "setpoint stream" in ap.set_mode(px4.OFFBOARD)
-    for _ in range(12):
-        ap.on_SET_POSITION_TARGET_GLOBAL_INT(msg, (255, 190))
-        run_s(srv, 0.1)
-    assert ap.set_mode(px4.OFFBOARD) is None
+    assert "no offboard signal" in ap.set_mode(px4.OFFBOARD)  # armed and flying, no setpoint yet
+    ap.on_SET_POSITION_TARGET_GLOBAL_INT(msg, (255, 190))
+    assert ap.set_mode(px4.OFFBOARD) is None  # one setpoint is enough (offboardCheck.cpp)
     for _ in range(80):
         ap.on_SET_POSITION_TARGET_GLOBAL_INT(msg, (255, 190))
         run_s(srv, 0.1)

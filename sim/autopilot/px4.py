@@ -1,13 +1,30 @@
 """PX4 emulation: custom_mode encoding, OFFBOARD rules, failsafes (PX4 v1.14 behaviour).
 
 custom_mode = main << 16 | sub << 24. Main modes MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, OFFBOARD 6,
-STABILIZED 7; AUTO sub modes TAKEOFF 2, LOITER 3 ("Hold"), MISSION 4 (refused: no missions), RTL 5,
+STABILIZED 7; AUTO sub modes TAKEOFF 2, LOITER 3 ("Hold"), MISSION 4 (cannot run: no missions), RTL 5,
 LAND 6. ACRO and the others are refused.
 
-* OFFBOARD is accepted only after SET_POSITION_TARGET_LOCAL_NED (frames 1 and 8 only) or
-  SET_POSITION_TARGET_GLOBAL_INT (frames 5 and 6) has streamed
-  for ``OFFBOARD_PRIMING_S`` with no gap over ``OFFBOARD_GAP_S``. In OFFBOARD, COM_OF_LOSS_T without
-  a setpoint switches to Hold (AUTO.LOITER) with a STATUSTEXT.
+* Mode switches (DO_SET_MODE, SET_MODE) follow ``UserModeIntention::change()``
+  (``src/modules/commander/UserModeIntention.cpp``): while disarmed every supported mode is accepted
+  (``always_allow = force || !isArmed()``), OFFBOARD included with no setpoint at all; armed, the mode
+  must be able to run (``HealthAndArmingChecks::canRun``), and a refused switch answers
+  MAV_RESULT_TEMPORARILY_REJECTED with a STATUSTEXT (``Commander::handle_command``,
+  ``VEHICLE_CMD_DO_SET_MODE``: ``TRANSITION_DENIED`` -> ``VEHICLE_CMD_RESULT_TEMPORARILY_REJECTED``).
+  LAND is forced, so always accepted. Arming in a mode that cannot run is refused.
+* The offboard signal (``OffboardChecks::checkAndReport()``,
+  ``src/modules/commander/HealthAndArmingChecks/checks/offboardCheck.cpp``): present while the newest
+  SET_POSITION_TARGET_LOCAL_NED (frames 1 and 8) or SET_POSITION_TARGET_GLOBAL_INT (frames 5 and 6)
+  that used a position, velocity or acceleration is younger than COM_OF_LOSS_T and the estimate it
+  needs is valid (position: local position; velocity: local velocity; here both after the ready
+  delay). There is no minimum streaming time or rate: one setpoint is enough. OFFBOARD needs it to
+  run (``mode_requirements.cpp``: ``mode_req_offboard_signal``). (PX4 runs the check at 10 Hz, so its
+  verdict may lag a setpoint by up to 0.1 s; the simulator judges at once.)
+* Offboard loss: armed in OFFBOARD, the signal lost switches to Hold (AUTO.LOITER) at once, with a
+  STATUSTEXT (``Failsafe::checkModeFallback`` in ``src/modules/commander/failsafe/failsafe.cpp``, added
+  ``cannotBeDeferred``: no COM_FAIL_ACT_T delay). PX4 picks the fallback from COM_OBL_RC_ACT (default
+  0, Position mode, which without RC becomes the NAV_RCL_ACT action, Return by default); the
+  simulator always holds, what ``COM_OBL_RC_ACT = 5`` gives. Disarmed, no failsafe acts
+  (``FailsafeBase::getSelectedAction``: ``if (!state.armed) action = None``).
 * NAV_TAKEOFF: param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT above home), at least
   MIS_TAKEOFF_ALT above home; the vehicle climbs in AUTO.TAKEOFF and then switches to Hold.
 * Manual modes need MANUAL_CONTROL (from MAV_GCS_SYSID, i.e. 255) no older than COM_RC_LOSS_T; in
@@ -45,8 +62,6 @@ MODE_NUMBERS.update({"HOLD": HOLD, "LOITER": HOLD, "POSITION": px4_mode(POSCTL),
                      "RTL": RTL, "RETURN": RTL, "LAND": LAND, "TAKEOFF": TAKEOFF, "MISSION": MISSION})
 MANUAL_MODES = {px4_mode(MANUAL), px4_mode(ALTCTL), px4_mode(POSCTL), px4_mode(STABILIZED)}
 AUTO_MODES = {TAKEOFF, HOLD, MISSION, RTL, LAND, OFFBOARD}
-OFFBOARD_PRIMING_S = 1.0
-OFFBOARD_GAP_S = 0.5  # a setpoint stream with a longer gap starts again (PX4 wants > 2 Hz)
 
 
 class PX4(Autopilot):
@@ -68,8 +83,7 @@ class PX4(Autopilot):
 
     def _init_mode(self) -> None:
         self.mode = HOLD
-        self.sp_first_t = -1.0  # start of the current unbroken setpoint stream
-        self.sp_last_t = -1e9
+        self.sp_last_t = -1e9  # when the newest usable offboard setpoint arrived (offboard_control_mode)
         self.pending: Setpoint | None = None  # latest setpoint, used when OFFBOARD engages
 
     def mode_name(self, mode: int) -> str:
@@ -116,9 +130,33 @@ class PX4(Autopilot):
             return True  # a pilot who took over with an RC transmitter (scripted mode fault)
         return self.manual is not None and self.t - self.manual_t <= self.params.get("COM_RC_LOSS_T")
 
-    def offboard_ready(self) -> bool:
-        return (self.sp_first_t >= 0.0 and self.t - self.sp_last_t <= OFFBOARD_GAP_S
-                and self.sp_last_t - self.sp_first_t >= OFFBOARD_PRIMING_S)
+    def estimate_valid(self) -> bool:
+        """Local position and velocity valid (the EKF is ready after the ready delay)."""
+        return self.t >= self.ready_delay_s
+
+    def offboard_signal(self) -> bool:
+        """``OffboardChecks::checkAndReport()`` (offboardCheck.cpp): the newest setpoint is younger than
+        COM_OF_LOSS_T (``now < timestamp + COM_OF_LOSS_T``) and the estimate it needs is valid. No
+        minimum streaming time and no minimum rate."""
+        sp = self.pending
+        if sp is None or not self.t < self.sp_last_t + self.params.get("COM_OF_LOSS_T"):
+            return False
+        if sp.pos is not None or sp.vel is not None:
+            return self.estimate_valid()
+        return True  # acceleration needs only the attitude, always valid here
+
+    def can_run(self, mode: int) -> str | None:
+        """Why ``mode`` cannot run now (``HealthAndArmingChecks::canRun``; mode_requirements.cpp), or None."""
+        name = MODE_NAMES[mode]
+        if mode == MISSION:
+            return "Switching to Mission is currently not available: no mission"
+        if mode in MANUAL_MODES and not self.manual_valid():
+            return f"Switching to {name} is currently not available: no manual control"
+        if mode not in (px4_mode(MANUAL), px4_mode(STABILIZED)) and not self.estimate_valid():
+            return f"Switching to {name} is currently not available: no position estimate"
+        if mode == OFFBOARD and not self.offboard_signal():
+            return "Switching to Offboard is currently not available: no offboard signal"
+        return None
 
     # ------------------------------------------------------------------ arming
     def mode_arming_refusal(self) -> str | None:
@@ -128,8 +166,8 @@ class PX4(Autopilot):
             return "Arming denied: manual control lost"
         if self.mode in MANUAL_MODES and self.sticks()[2] > 0.2 and (self.mode >> 16) in (MANUAL, STABILIZED):
             return "Arming denied: throttle above center"
-        if self.mode == OFFBOARD and not self.offboard_ready():
-            return "Arming denied: offboard setpoints not streaming"
+        if self.mode == OFFBOARD and not self.offboard_signal():
+            return "Arming denied: No offboard signal"  # modeCheck.cpp, event check_modes_offboard_signal
         return None
 
     def on_armed(self) -> None:
@@ -141,17 +179,15 @@ class PX4(Autopilot):
 
     # ------------------------------------------------------------------ modes
     def set_mode(self, mode: int) -> str | None:
+        """``UserModeIntention::change()``: any supported mode while disarmed; armed, one that can run
+        (LAND is forced). Returns the refusal text or None."""
         name = MODE_NAMES.get(mode)
         if name is None:
             return f"Switching to mode {hex(mode)} is not supported"
-        if mode == MISSION:
-            return "Switching to Mission is currently not available: no mission"
-        if self.t < self.ready_delay_s and mode not in (px4_mode(MANUAL), px4_mode(STABILIZED)):
-            return f"Switching to {name} is currently not available: no position estimate"
-        if mode in MANUAL_MODES and not self.manual_valid():
-            return f"Switching to {name} is currently not available: no manual control"
-        if mode == OFFBOARD and not self.offboard_ready():
-            return "Switching to Offboard is currently not available: no setpoint stream"
+        if self.armed and mode != LAND:
+            why = self.can_run(mode)
+            if why is not None:
+                return why
         if mode == self.mode:
             return None
         self._enter(mode)
@@ -337,8 +373,6 @@ class PX4(Autopilot):
         kind = SetpointKind.POSVEL if (p is not None and v is not None) else SetpointKind.POS if p is not None \
             else SetpointKind.VEL if v is not None else SetpointKind.ACC
         sp = Setpoint(kind, p, v, a, y, r, self.t)
-        if self.t - self.sp_last_t > OFFBOARD_GAP_S:
-            self.sp_first_t = self.t
         self.sp_last_t = self.t
         self.pending = sp
         if self.mode == OFFBOARD:
@@ -371,7 +405,7 @@ class PX4(Autopilot):
         if self.state is None:
             return
         mode = self.mode
-        if mode == OFFBOARD and self.t - self.sp_last_t > p("COM_OF_LOSS_T"):
+        if mode == OFFBOARD and self.armed and not self.offboard_signal():
             self.statustext("Failsafe: offboard setpoints lost, holding", m2.MAV_SEVERITY_CRITICAL)
             self.event("setpoint_timeout", {"kind": "offboard", "age_s": round(self.t - self.sp_last_t, 3)})
             self._enter(HOLD, reason="offboard loss")
