@@ -296,7 +296,8 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
         write_key(str(key_file), force=True)
         key_args = ["--key", str(key_file)]
     sim_cmd = [FORMATION, "sim", "--count", "5", "--world", str(sc_path), "--speedup", str(speedup),
-               "--base-port", str(base_port), "--seed", str(seed), "--log", str(work / "T"), *case.sim_args, *key_args,
+               "--ports", "base", "--base-port", str(base_port),
+               "--seed", str(seed), "--log", str(work / "T"), *case.sim_args, *key_args,
                *(["--lockstep"] if lockstep else [])]
     joy_port = base_port + 9
     ports = [base_port + k for k in range(5)]

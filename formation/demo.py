@@ -1,6 +1,11 @@
 """``formation demo``: five simulated vehicles, the ground station and (scenario 2) the scripted
-joystick as separate processes on loopback UDP; waits for the mission, stops everything it started,
+joystick as separate processes on loopback; waits for the mission, stops everything it started,
 and writes a report computed from the simulator's truth.
+
+The vehicles sit on their autopilot's real SITL ports (``--ports``, default the autopilot's own:
+PX4 UDP 14580+i sending to 14540+i, the ground station listening there; ArduPilot TCP 5760+10i, the
+ground station connecting), so the demo flies what a real SITL would see; ``--ports base`` (with
+``--base-port``) is the simulator's own UDP layout, for flights side by side.
 
 Run directory layout (default ``runs/<timestamp>``):
 
@@ -23,6 +28,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavio.ports import DEFAULT_BASE_PORT, LAYOUTS, client_urls, default_layout
 from rundir import (
     COMMANDS,
     DEMO_GCS_DIR,
@@ -50,7 +56,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speedup", type=float, default=DEFAULT_SPEEDUP,
                    help=f"simulated time per wall second (default {DEFAULT_SPEEDUP})")
     p.add_argument("--out", default=None, help="report directory (default runs/<timestamp>)")
-    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0 (default 14540)")
+    p.add_argument("--ports", choices=LAYOUTS, default=None,
+                   help="the vehicles' port layout (default: the --autopilot's SITL layout: px4 = UDP 14580+i -> "
+                        "14540+i, ardupilot = TCP 5760+10i; base = UDP --base-port+i)")
+    p.add_argument("--base-port", type=int, default=None,
+                   help=f"with --ports base: UDP port of vehicle 0 (default {DEFAULT_BASE_PORT})")
     p.add_argument("--joystick-port", type=int, default=14600, help="UDP port the ground station reads (14600)")
     p.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up (default: derived)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -86,10 +96,16 @@ def _stop(proc: subprocess.Popen, name: str, grace_s: float = 10.0) -> int:
 
 
 def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: float = DEFAULT_SPEEDUP,
-             base_port: int = 14540, joystick_port: int = 14600, timeout_s: float | None = None,
-             progress: bool = True, lockstep: bool = True) -> DemoResult:
+             base_port: int | None = None, joystick_port: int = 14600, timeout_s: float | None = None,
+             progress: bool = True, lockstep: bool = True, ports: str | None = None) -> DemoResult:
     from scenario import load_scenario, require_flyable
 
+    layout = ports or default_layout(autopilot)
+    if layout not in LAYOUTS:
+        raise ValueError(f"--ports must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if base_port is not None and layout != "base":
+        raise ValueError(f"--base-port applies to --ports base only (the {layout} layout has the SITL's own ports)")
+    port_args = ["--ports", layout] + (["--base-port", str(base_port)] if base_port is not None else [])
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts
     if out.exists() and any(out.iterdir()):
@@ -98,7 +114,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     truth, gcs_dir = out / DEMO_TRUTH_DIR, out / DEMO_GCS_DIR
     cmd = _formation_cmd()
     n = scenario.n_vehicles
-    links = [f"udpout:127.0.0.1:{base_port + i}" for i in range(n)]
+    links = client_urls(layout, n, DEFAULT_BASE_PORT if base_port is None else base_port)
     if timeout_s is None:
         timeout_s = 60.0 + 2.0 * scenario.simulation.max_duration_s / speedup
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -108,7 +124,7 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
         sim_log = open(out / DEMO_SIM_LOG, "w")  # noqa: SIM115 - closed in finally
         logs.append(sim_log)
         sim = subprocess.Popen(cmd + ["sim", "--count", str(n), "--world", str(config), "--autopilot", autopilot,
-                                      "--speedup", str(speedup), "--base-port", str(base_port), "--log", str(truth),
+                                      "--speedup", str(speedup), *port_args, "--log", str(truth),
                                       *(["--lockstep"] if lockstep else [])],
                                stdout=sim_log, stderr=subprocess.STDOUT, env=env)
         procs.append(("simulator", sim))
@@ -229,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_demo(config, out, autopilot=args.autopilot, speedup=args.speedup, base_port=args.base_port,
                           joystick_port=args.joystick_port, timeout_s=args.timeout, progress=not args.quiet,
-                          lockstep=not args.free_run)
+                          lockstep=not args.free_run, ports=args.ports)
     except ConfigError as exc:
         print(f"formation demo: {exc}", file=sys.stderr)
         return 2

@@ -23,7 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", action="append", default=None, metavar="URL",
                    help="vehicle link, repeatable, any order (vehicles are told apart by system id; "
                         "vehicles.system_ids gives the formation order): udpout:H:P, udpin:H:P, tcp:H:P, "
-                        "DEVICE,BAUD; default: vehicles.links of the config, else udpout:127.0.0.1:14540+i")
+                        "DEVICE,BAUD; default: vehicles.links of the config, else the SITL ports of --autopilot "
+                        "(px4: udpin:127.0.0.1:14540+i, one link on 14549 for i >= 9; ardupilot and auto: "
+                        "tcp:127.0.0.1:5760+10i), which `formation sim` serves by default")
     p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto",
                    help="autopilot strategy (auto: from each vehicle's heartbeat)")
     p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL",
@@ -91,7 +93,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE
     n = scenario.n_vehicles
-    urls = args.vehicle or list(scenario.vehicles.links) or [f"udpout:127.0.0.1:{14540 + i}" for i in range(n)]
+    from mavio.ports import client_urls, default_layout
+
+    # a real SITL's ports, which `formation sim --autopilot X` serves by default (auto: sim's default, ardupilot)
+    default_urls = client_urls(default_layout("px4" if args.autopilot == "px4" else "ardupilot"), n)
+    urls = args.vehicle or list(scenario.vehicles.links) or default_urls
     joystick = None if args.joystick.lower() == "none" else args.joystick
     try:
         for u in urls + args.forward + ([joystick] if joystick else []):

@@ -1,4 +1,12 @@
-"""``formation sim``: simulated MAVLink quadrotors on UDP ports until Ctrl-C / SIGTERM.
+"""``formation sim``: simulated MAVLink quadrotors on the real SITLs' ports until Ctrl-C / SIGTERM.
+
+Ports (``--ports``, :mod:`mavio.ports`, :mod:`sim.transport`): ``px4`` (the default with ``--autopilot
+px4``) is PX4 SITL's offboard link, vehicle i binds UDP 14580+i and sends to 127.0.0.1:14540+i (14549 for
+i > 9) from boot, then answers the first address that talks to it; ``ardupilot`` (the default with
+``--autopilot ardupilot``) is ArduPilot SITL's SERIAL0, a TCP server on 5760+10i; ``base`` is this
+project's own layout, vehicle i listens on UDP ``--base-port``+i (default 14540) and answers whoever
+sends to it. Scripts written for a real SITL connect unchanged: ``udpin:127.0.0.1:14540`` (MAVSDK
+``udpin://0.0.0.0:14540``) for px4, ``tcp:127.0.0.1:5760`` for ardupilot.
 
 The only place in ``sim/`` that reads a scenario config (``--world``): it is loaded with
 :func:`scenario.load_scenario` and turned into a :class:`scenario.world.World` here, with its
@@ -21,6 +29,7 @@ import sys
 import threading
 from typing import Any
 
+from mavio.ports import DEFAULT_BASE_PORT, LAYOUTS, default_layout
 from rundir.schema import EVENTS_JSONL, TRAJECTORY
 from sim.impair import add_impairment_arguments, spec_from_args
 
@@ -28,10 +37,18 @@ from sim.impair import add_impairment_arguments, spec_from_args
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, default=None,
                         help="number of vehicles (default: the --world scenario's count, else 1)")
-    parser.add_argument("--base-port", type=int, default=14540,
-                        help="vehicle i listens on UDP 127.0.0.1:BASE_PORT+i (default 14540)")
     parser.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
                         help="which autopilot to emulate (default ardupilot)")
+    parser.add_argument("--ports", choices=LAYOUTS, default=None,
+                        help="port layout (default: the --autopilot's own SITL layout). px4: vehicle i binds UDP "
+                             "127.0.0.1:14580+i and sends to 127.0.0.1:14540+i (14549 for i > 9) from boot, then "
+                             "answers the first sender only (connect with udpin:127.0.0.1:14540); ardupilot: a TCP "
+                             "server on 127.0.0.1:5760+10i, one client at a time (tcp:127.0.0.1:5760); base: "
+                             "vehicle i listens on UDP 127.0.0.1:BASE_PORT+i and answers whoever sends to it "
+                             "(udpout:127.0.0.1:14540)")
+    parser.add_argument("--base-port", type=int, default=None,
+                        help=f"with --ports base: vehicle i listens on UDP 127.0.0.1:BASE_PORT+i "
+                             f"(default {DEFAULT_BASE_PORT})")
     parser.add_argument("--world", metavar="CONFIG", default=None,
                         help="scenario YAML: origin, start positions, obstacles, floor")
     parser.add_argument("--speedup", type=float, default=1.0,
@@ -143,7 +160,11 @@ def build_server(args: argparse.Namespace) -> Any:
         warn = key_file_warning(args.key)
         if warn:
             print(f"formation sim: warning: {warn}", file=sys.stderr)
-    return SimServer(world, autopilot=args.autopilot, base_port=args.base_port, speedup=args.speedup,
+    ports = args.ports or default_layout(args.autopilot)
+    if args.base_port is not None and ports != "base":
+        raise ValueError(f"--base-port applies to --ports base only (the {ports} layout has the SITL's own ports)")
+    base_port = DEFAULT_BASE_PORT if args.base_port is None else args.base_port
+    return SimServer(world, autopilot=args.autopilot, base_port=base_port, ports=ports, speedup=args.speedup,
                      seed=args.seed, log_dir=args.log, outs=args.out, params=params,
                      physics_hz=args.physics_hz, ready_delay_s=args.ready_delay, stream_on_boot=stream,
                      noise=noise, impairment=spec, impair_vehicles=impair_vehicles, signing_key=key,
@@ -180,8 +201,8 @@ def run(args: argparse.Namespace) -> int:
     if server.lockstep:
         print(f"formation sim: lockstep with the ground station's setpoints (lead {server.lockstep_lead_s:g} s "
               f"vehicle time, free after {server.lockstep_wait_s:g} s wall without one)", flush=True)
-    print(f"formation sim: {server.n} vehicle(s), {args.autopilot}, speedup {args.speedup:g}; "
-          "Ctrl-C to stop", flush=True)
+    print(f"formation sim: {server.n} vehicle(s), {args.autopilot}, {server.port_layout} ports, speedup "
+          f"{args.speedup:g}; Ctrl-C to stop", flush=True)
     if server.impairment is not None:
         which = "all vehicles" if args.impair_vehicle is None else f"vehicles {sorted(set(args.impair_vehicle))}"
         print(f"formation sim: link impairments on {which}: {server.impairment.describe()} "

@@ -19,10 +19,13 @@ flying late, so a flight ends the same way at any ``speedup`` and machine load. 
 for ``lockstep_wait_s`` wall seconds (the ground station died, or does not stamp) the simulator runs
 free at ``speedup`` until stamps come again.
 
-Each vehicle i (system id i+1, component 1) owns the socket 127.0.0.1:base_port+i, answers whoever
-sent to it last (and any other address that sent within ``PEER_TIMEOUT_WALL_S``, at most
-``MAX_PEERS``, so two ground stations on one vehicle do not steal each other's link), and also sends
-everything to each ``outs`` address.
+Each vehicle i (system id i+1, component 1) owns one port in the layout ``ports`` (:mod:`mavio.ports`,
+:mod:`sim.transport`): ``base`` binds UDP 127.0.0.1:base_port+i and answers whoever sent to it (the
+in-process default); ``px4`` is PX4 SITL's offboard link (binds 14580+i, sends to 127.0.0.1:14540+i from
+boot, locks onto the first sender); ``ardupilot`` is ArduPilot SITL's SERIAL0 (a TCP server on 5760+10i).
+Every vehicle also sends everything to each ``outs`` address. In lockstep, while no ground station has
+sent anything yet, every vehicle repeats its boot HEARTBEAT once a wall second, so a client that
+listens first (``udpin`` on the px4 layout, a TCP client) finds it.
 
 Logs (``log_dir``, :class:`rundir.TruthLogWriter`): trajectory.csv (mission ENU, true state, every
 ``1/log_rate_hz`` simulated seconds) and events.jsonl; columns and keys in :mod:`rundir.schema`.
@@ -50,7 +53,6 @@ from __future__ import annotations
 
 import math
 import selectors
-import socket
 import sys
 import threading
 import time
@@ -63,6 +65,7 @@ import numpy as np
 from mavio.framing import HEADER_LEN_V2, MARKER_V2, frame_length_v2
 from mavio.geo import ned_to_enu
 from mavio.keys import KEY_LEN, fingerprint
+from mavio.ports import LAYOUTS, ardupilot_port, px4_local_port, px4_remote_port
 from mavio.signing import REJECT_REASONS, signing_timestamp
 from mavio.urls import parse_url
 from rundir import TruthLogWriter
@@ -73,6 +76,15 @@ from sim.faults import FaultRunner, scripted_faults
 from sim.fleet import Fleet
 from sim.impair import Impairment, ImpairmentSpec, link_pair
 from sim.params import VehicleParams, load_vehicle_params
+from sim.transport import (
+    MAX_PEERS,  # noqa: F401 - re-exported: the base layout's peer limits
+    PEER_TIMEOUT_WALL_S,  # noqa: F401
+    PortError,
+    Px4UdpPort,
+    TcpServerPort,
+    UdpListenPort,
+    VehiclePort,
+)
 
 MAX_DATAGRAM = 1200  # bytes; keeps --out datagrams under a typical path MTU
 MAX_LAG_WALL_S = 1.0
@@ -86,8 +98,7 @@ LOCKSTEP_LEAD_S = 0.25
 LOCKSTEP_WAIT_S = 1.0  # wall seconds it waits for a ground station before it runs free
 LOG_FLUSH_WALL_S = 0.25
 MAX_EVENTS_KEPT = 100_000
-PEER_TIMEOUT_WALL_S = 10.0
-MAX_PEERS = 4
+BOOT_HEARTBEAT_WALL_S = 1.0  # lockstep, before any ground station spoke: the boot HEARTBEAT's repeat
 PARSE_REJECTS = ("bad_prefix", "bad_crc", "bad_length", "bad_header", "parse_error", "truncated", "unknown_msgid",
                  "unsigned", "bad_signature", "replay")
 SEMANTIC_REJECTS = ("setpoints_refused", "commands_refused", "param_set_refused", "manual_dropped", "not_for_me")
@@ -129,15 +140,18 @@ class SimServer:
                  quiet: bool = False, impairment: ImpairmentSpec | None = None,
                  impair_vehicles: Sequence[int] | None = None, signing_key: bytes | None = None,
                  faults: Sequence[Fault] | None = None, lockstep: bool = False,
-                 lockstep_lead_s: float = LOCKSTEP_LEAD_S, lockstep_wait_s: float = LOCKSTEP_WAIT_S) -> None:
+                 lockstep_lead_s: float = LOCKSTEP_LEAD_S, lockstep_wait_s: float = LOCKSTEP_WAIT_S,
+                 ports: str = "base") -> None:
         if autopilot not in AUTOPILOTS:
             raise SimError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
+        if ports not in LAYOUTS:
+            raise SimError(f"port layout must be one of {', '.join(LAYOUTS)}, got {ports!r}")
         if not (isinstance(speedup, int | float) and math.isfinite(speedup) and speedup > 0):
             raise SimError(f"speedup must be a number > 0, got {speedup!r}")
         n = world.count
         if n > 254:
             raise SimError(f"at most 254 vehicles (MAVLink system ids 1..254), got {n}")
-        if not (isinstance(base_port, int) and 1 <= base_port and base_port + n - 1 <= 65535):
+        if ports == "base" and not (isinstance(base_port, int) and 1 <= base_port and base_port + n - 1 <= 65535):
             raise SimError(f"base port {base_port!r} with {n} vehicles leaves the port range 1..65535")
         if not (math.isfinite(log_rate_hz) and log_rate_hz >= 50.0):
             raise SimError(f"log_rate_hz must be >= 50, got {log_rate_hz}")
@@ -149,6 +163,8 @@ class SimServer:
         self.autopilot_name = autopilot
         self.base_port = base_port
         self.host = host
+        self.port_layout = ports
+        self.ports: list[VehiclePort] = [self._make_port(i) for i in range(n)]
         self.speedup = float(speedup)
         if not (math.isfinite(lockstep_lead_s) and lockstep_lead_s > 0):
             raise SimError(f"lockstep lead must be > 0 s, got {lockstep_lead_s!r}")
@@ -218,8 +234,6 @@ class SimServer:
             self.faults = FaultRunner(timeline, self.fleet, self.autopilots, self._emit)
         except ValueError as exc:
             raise SimError(str(exc)) from None
-        self._socks: list[socket.socket] = []
-        self._peers: list[dict[tuple[str, int], float]] = [{} for _ in range(n)]  # addr -> last wall time
         self._sel: selectors.BaseSelector | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -243,8 +257,16 @@ class SimServer:
     def t_s(self) -> float:
         return self.fleet.t_s
 
+    def _make_port(self, i: int) -> VehiclePort:
+        if self.port_layout == "px4":
+            return Px4UdpPort(i, self.host, px4_local_port(i), px4_remote_port(i))
+        if self.port_layout == "ardupilot":
+            return TcpServerPort(i, self.host, ardupilot_port(i))
+        return UdpListenPort(i, self.host, self.base_port + i)
+
     def port_of(self, i: int) -> int:
-        return self.base_port + i
+        """The port vehicle i binds (UDP, or TCP for the ardupilot layout)."""
+        return self.ports[i].port
 
     def open(self) -> None:
         """Bind every socket and open the logs (idempotent). Raises SimError when a port is taken."""
@@ -252,24 +274,17 @@ class SimServer:
             return
         sel = selectors.DefaultSelector()
         try:
-            for i in range(self.n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            for i, port in enumerate(self.ports):
                 try:
-                    s.bind((self.host, self.base_port + i))
-                except OSError as exc:
-                    s.close()
-                    raise SimError(f"cannot bind UDP {self.host}:{self.base_port + i} for vehicle {i} "
-                                   f"(sysid {i + 1}): {exc.strerror or exc}") from None
-                s.setblocking(False)
-                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-                self._socks.append(s)
-                sel.register(s, selectors.EVENT_READ, i)
+                    port.open(sel)
+                except PortError as exc:
+                    raise SimError(f"{exc} for vehicle {i} (sysid {i + 1})") from None
         except BaseException:
-            for s in self._socks:
-                s.close()
-            self._socks = []
+            for port in self.ports:
+                port.close()
             sel.close()
             raise
+        self._socks_open = True
         self._sel = sel
         if self.log_dir is not None:
             try:
@@ -322,9 +337,11 @@ class SimServer:
         if self._sel is not None:
             self._sel.close()
             self._sel = None
-        for s in self._socks:
-            s.close()
-        self._socks = []
+        for port in self.ports:
+            port.close()
+        self._socks_open = False
+
+    _socks_open = False
 
     def __enter__(self) -> SimServer:
         self.start()
@@ -342,11 +359,15 @@ class SimServer:
         sim0 = self.fleet.t_s
         start_wall, start_sim = wall0, sim0
         chunk = self.chunk_s
+        last_boot_hb = wall0  # open() sent the first ones
         while not stop.is_set():
             now = time.monotonic()
             if self.lockstep and not self._heard_gcs:
                 # nobody to wait for yet: a ground station that takes long to start (its imports, a
                 # first compile) must not find the scenario's faults already past
+                if now - last_boot_hb >= BOOT_HEARTBEAT_WALL_S:
+                    last_boot_hb = now
+                    self._boot_heartbeats()
                 self._poll(0.05)
                 wall0 = time.monotonic()
                 continue
@@ -414,20 +435,23 @@ class SimServer:
         self._offline_out[i] = []
         return out
 
+    def _boot_heartbeats(self) -> None:
+        """Lockstep before the first ground-station datagram: vehicle time stands still, so say the
+        vehicles are there again (a listening client, a TCP client that connected late)."""
+        for i, ap in enumerate(self.autopilots):
+            ap.send_heartbeat()
+            self._send(i)
+
     def _poll(self, timeout_s: float) -> None:
         sel = self._sel
         assert sel is not None
         for key, _ in sel.select(timeout_s):
             i = key.data
-            sock = self._socks[i]
-            for _ in range(256):
-                try:
-                    data, addr = sock.recvfrom(65535)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    self.stats["rx_errors"] += 1  # e.g. ICMP port unreachable from a vanished peer
-                    break
+            port = self.ports[i]
+            errors = port.rx_errors
+            got = port.readable(key.fileobj, sel)
+            self.stats["rx_errors"] += port.rx_errors - errors  # e.g. ICMP port unreachable from a vanished peer
+            for data, addr in got:
                 self.stats["rx_datagrams"] += 1
                 self.receive(i, data, addr)
             self._send(i)
@@ -484,11 +508,7 @@ class SimServer:
         point; see the module docstring). ``addr`` (None: no reply address) becomes a peer.
         Returns the number of messages handed to the autopilot."""
         if addr is not None:
-            peers = self._peers[i]
-            peers.pop(addr, None)
-            peers[addr] = time.monotonic()  # most recent last
-            if len(peers) > MAX_PEERS:
-                peers.pop(next(iter(peers)))
+            self.ports[i].note_peer(addr)
         ap = self.autopilots[i]
         mav = ap.mav
         rej = self._rx_rejects[i]
@@ -606,6 +626,7 @@ class SimServer:
                 return
             packets = []
         if not packets and link is None:
+            self.ports[i].flush()
             return
         datagrams: list[bytes] = []
         if packets:
@@ -630,28 +651,15 @@ class SimServer:
         if self._offline:
             self._offline_out[i].extend(datagrams)
             return
-        dests = list(self.outs)
-        peers = self._peers[i]
-        if peers:
-            now = time.monotonic()
-            last = next(reversed(peers))
-            for addr in [a for a, t in peers.items() if now - t > PEER_TIMEOUT_WALL_S and a != last]:
-                del peers[addr]
-            dests.extend(a for a in reversed(peers) if a not in dests)
-        if not dests:
-            return
-        if not self._socks:
+        if not self._socks_open:
             return  # not opened (in-process use of handle_datagram / step_chunks)
-        sock = self._socks[i]
-        for d in dests:
-            for dg in datagrams:
-                try:
-                    sock.sendto(dg, d)
-                except OSError:
-                    self.stats["tx_errors"] += 1
-                    continue
-                self.stats["tx_datagrams"] += 1
-                self.stats["tx_bytes"] += len(dg)
+        port = self.ports[i]
+        before = port.tx_datagrams, port.tx_bytes, port.tx_errors
+        port.send(datagrams, self.outs)
+        st = self.stats
+        st["tx_datagrams"] += port.tx_datagrams - before[0]
+        st["tx_bytes"] += port.tx_bytes - before[1]
+        st["tx_errors"] += port.tx_errors - before[2]
 
     # ------------------------------------------------------------------ events and logs
     def _emit(self, i: int | None, kind: str, detail: Any) -> None:
@@ -676,9 +684,9 @@ class SimServer:
     # ------------------------------------------------------------------ for humans
     def table(self) -> str:
         """The vehicle table printed at start-up."""
-        rows = [f"{'sysid':>5}  {'port':>5}  {'autopilot':<9}  start (mission ENU, m)"]
+        rows = [f"{'sysid':>5}  {'port':<12}  {'autopilot':<9}  start (mission ENU, m)"]
         for i in range(self.n):
             e, n_, u = self.world.ground_enu_m[i]
-            rows.append(f"{i + 1:>5}  {self.base_port + i:>5}  {self.autopilot_name:<9}  "
+            rows.append(f"{i + 1:>5}  {self.ports[i].describe():<12}  {self.autopilot_name:<9}  "
                         f"({e:8.2f}, {n_:8.2f}, {u:6.2f})")
         return "\n".join(rows)

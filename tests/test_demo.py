@@ -29,7 +29,8 @@ def demo(name: str, out: Path, speedup: float, base_port: int) -> DemoResult:
     side: two reports drawn at once in one interpreter break matplotlib's mathtext parser. The result
     is rebuilt from what run_demo wrote: its summary.json and the truth log it reads the contacts from."""
     cmd = [FORMATION, "demo", "--config", str(ROOT / "configs" / f"{name}.yaml"), "--speedup", str(speedup),
-           "--out", str(out), "--base-port", str(base_port), "--joystick-port", str(base_port + 100), "--quiet"]
+           "--out", str(out), "--ports", "base", "--base-port", str(base_port), "--joystick-port", str(base_port + 100),
+           "--quiet"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120 + 2 * 240 / speedup)
     if not (out / "summary.json").exists():
         raise RuntimeError(f"formation demo exited {r.returncode} without a report: {r.stderr[-3000:]}")

@@ -50,7 +50,9 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 def start_sim(tmp: Path, port: int, autopilot: str = "ardupilot", *extra: str) -> subprocess.Popen:
     return subprocess.Popen([FORMATION, "sim", "--count", "5", "--world", SCENARIO, "--speedup", str(SPEEDUP),
-                             "--base-port", str(port), "--autopilot", autopilot, "--log", str(tmp / "T"), "--lockstep",
+                             "--ports", "base", "--base-port", str(port), "--autopilot", autopilot,
+                             "--log", str(tmp / "T"),
+                             "--lockstep",
                              *extra],
                             stdout=open(tmp / "sim.out", "w"), stderr=subprocess.STDOUT)
 

@@ -56,7 +56,8 @@ def summary_of(out: Path) -> dict:
 
 def start_sim(tmp_path: Path, world: str, port: int, autopilot: str, speedup: float) -> subprocess.Popen:
     return subprocess.Popen([FORMATION, "sim", "--count", "5", "--world", world, "--speedup", str(speedup),
-                             "--base-port", str(port), "--autopilot", autopilot, "--log", str(tmp_path / "T")],
+                             "--ports", "base", "--base-port", str(port), "--autopilot", autopilot,
+                             "--log", str(tmp_path / "T")],
                             stdout=open(tmp_path / "sim.out", "w"), stderr=subprocess.STDOUT)
 
 

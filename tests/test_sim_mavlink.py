@@ -641,7 +641,7 @@ def test_formation_sim_subprocess_world_log_sigterm(tmp_path, scenario1):
     for attempt in range(5):
         port = 24900 + 20 * attempt + os.getpid() % 5 * 4
         proc = _formation_sim("--world", str(ROOT / "configs" / "scenario1.yaml"), "--count", "3",
-                              "--base-port", str(port), "--speedup", "5", "--log", str(log),
+                              "--ports", "base", "--base-port", str(port), "--speedup", "5", "--log", str(log),
                               "--autopilot", "px4", "--ready-delay", "0.5",
                               "--position-noise", "none")  # exact: the ground position is checked to 1 cm
         try:
@@ -688,7 +688,9 @@ def test_formation_sim_subprocess_world_log_sigterm(tmp_path, scenario1):
     (["--out", "tcp:1.2.3.4:5"], "udpout:HOST:PORT"),
     (["--speedup", "-2"], "speedup"),
     (["--count", "0"], "--count"),
-    (["--base-port", "65535", "--count", "3"], "port range"),
+    (["--ports", "base", "--base-port", "65535", "--count", "3"], "port range"),
+    (["--base-port", "15000"], "--base-port applies to --ports base only"),  # ardupilot: SITL's own ports
+    (["--autopilot", "px4", "--ports", "px4", "--base-port", "15000"], "--ports base only"),
 ])
 def test_cli_bad_arguments_exit_2(args, message, capsys):
     parser = argparse.ArgumentParser()
@@ -805,7 +807,7 @@ def test_telemetry_noise_is_seeded_and_its_default_is_one_constant():
 def _start_subprocess(*args: str) -> tuple[subprocess.Popen, int]:
     for attempt in range(5):
         port = 24800 + 20 * attempt + os.getpid() % 5 * 4
-        proc = _formation_sim("--base-port", str(port), *args)
+        proc = _formation_sim("--ports", "base", "--base-port", str(port), *args)
         c = Client(port)
         try:
             c.hello(wall_timeout_s=15.0)

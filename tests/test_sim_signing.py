@@ -149,7 +149,7 @@ def test_cli_key_logs_no_key_material(tmp_path, capsys):
     cli.add_arguments(parser)
     log = tmp_path / "log"
     for k in range(20):
-        args = parser.parse_args(["--key", str(key_file), "--log", str(log), "--base-port",
+        args = parser.parse_args(["--key", str(key_file), "--log", str(log), "--ports", "base", "--base-port",
                                   str(34500 + (os.getpid() % 40 + k) * 7)])
         srv = cli.build_server(args)
         try:
@@ -185,7 +185,7 @@ def test_formation_sim_key_over_udp(tmp_path):
     for attempt in range(5):
         port = 34900 + 10 * attempt + os.getpid() % 5 * 2
         proc = subprocess.Popen([str(ROOT / ".venv" / "bin" / "formation"), "sim", "--key", str(key_file),
-                                 "--base-port", str(port), "--speedup", "5", "--ready-delay", "0.5"],
+                                 "--ports", "base", "--base-port", str(port), "--speedup", "5", "--ready-delay", "0.5"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         signed = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
         plain = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)

@@ -28,7 +28,8 @@ def main() -> None:
         for k, sp in enumerate(a.speedups):
             t0 = time.monotonic()
             r = run_demo(Path(a.config), Path(tmp) / f"x{sp:g}", autopilot=a.autopilot, speedup=sp,
-                         base_port=a.base_port + 20 * k, joystick_port=a.base_port + 20 * k + 15, progress=False)
+                         ports="base", base_port=a.base_port + 20 * k, joystick_port=a.base_port + 20 * k + 15,
+                         progress=False)
             wall = time.monotonic() - t0
             s = r.summary
             rows.append((sp, s["waypoints_reached_s"]))

@@ -81,7 +81,8 @@ def demo_once(speedup: float, timeout_s: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="bench-demo-") as tmp:
         out = Path(tmp) / "demo"
         cmd = _formation_cmd() + ["demo", "--scenario", "1", "--speedup", f"{speedup:g}", "--out", str(out),
-                                  "--base-port", str(DEMO_BASE_PORT), "--joystick-port", str(DEMO_JOYSTICK_PORT),
+                                  "--ports", "base", "--base-port", str(DEMO_BASE_PORT),
+                                  "--joystick-port", str(DEMO_JOYSTICK_PORT),
                                   "--quiet"]
         code, wall, tail = _run(cmd, timeout_s)
         path = out / SUMMARY_JSON
