@@ -175,10 +175,18 @@ class ArduCopter(Autopilot):
         self._mode_cmd(msg.base_mode, msg.custom_mode, src, m2.MAVLINK_MSG_ID_SET_MODE)
 
     def cmd_takeoff(self, p: list[float], src: tuple[int, int], frame: int | None) -> int:
+        """``GCS_MAVLINK_Copter::handle_MAV_CMD_NAV_TAKEOFF`` (ArduCopter/GCS_Mavlink.cpp): COMMAND_INT in a
+        frame other than GLOBAL_RELATIVE_ALT is DENIED; every refusal of ``Mode::do_user_takeoff``
+        (takeoff.cpp: not armed, not landed, the mode cannot take off, the altitude not above the
+        vehicle) is FAILED. (ArduCopter also takes off in LOITER, POSHOLD and ALT_HOLD; here only
+        GUIDED does.)"""
+        if frame is not None and frame != m2.MAV_FRAME_GLOBAL_RELATIVE_ALT:
+            self.refuse("takeoff", f"Takeoff refused: frame {frame} (use 3, GLOBAL_RELATIVE_ALT)")
+            return m2.MAV_RESULT_DENIED
         alt = p[6]
         if not math.isfinite(alt) or alt <= 0.0 or alt > 1000.0:
             self.refuse("takeoff", f"Takeoff refused: altitude {alt} m must be in (0, 1000]")
-            return m2.MAV_RESULT_DENIED
+            return m2.MAV_RESULT_FAILED
         if self.mode != GUIDED:
             self.refuse("takeoff", "Takeoff refused: not in GUIDED")
             return m2.MAV_RESULT_FAILED
