@@ -1,4 +1,4 @@
-"""The simulator process core: one Fleet, one autopilot and one UDP socket per vehicle, one loop.
+"""The simulator process core: one Fleet, one autopilot and one MAVLink port per vehicle, one loop.
 
 Scheduling: physics advances in chunks of ``chunk_s`` simulated seconds (default 10 ms = 10 steps at
 1 kHz). After each chunk every autopilot runs its mode logic and telemetry, and the packets it
@@ -33,7 +33,8 @@ Both are written with whole-line ``os.write`` calls, so a killed run leaves only
 
 Receiving (:meth:`SimServer.handle_datagram`, the byte-level entry point): every UDP datagram is
 parsed on its own (a frame cut off at the end of a datagram is discarded, never glued to the next
-datagram). What cannot be used is counted by kind in ``rx_rejected`` (:meth:`SimServer.rejections`):
+datagram); a TCP stream (the ardupilot layout) is first cut into whole frames, each batch of which is
+one "datagram" here. What cannot be used is counted by kind in ``rx_rejected`` (:meth:`SimServer.rejections`):
 ``bad_prefix`` (bytes that start no frame), ``bad_crc``, ``bad_length``, ``bad_header`` (unknown
 incompat flags), ``parse_error``, ``truncated``, ``unknown_msgid``, the signing refusals
 ``unsigned`` / ``bad_signature`` / ``replay``, and the autopilots' semantic refusals
