@@ -239,3 +239,65 @@ def test_reposition_px4_command_int_amsl(sim):
     assert ap.pos == pytest.approx([3.0, -4.0, -7.0], abs=0.1)
     assert abs(ap.yaw) == pytest.approx(math.pi, abs=math.radians(2.0))
     assert ap.mode == px4.HOLD
+
+
+def test_px4_offboard_switch_rules_follow_px4s_code(sim):
+    """UserModeIntention::change (any mode while disarmed), offboardCheck.cpp (one setpoint younger than
+    COM_OF_LOSS_T is a signal, no priming), Commander DO_SET_MODE (a refusal is TEMPORARILY_REJECTED)."""
+    from pymavlink.dialects.v20 import ardupilotmega as m2
+
+    srv = sim("px4")
+    ap = srv.autopilots[0]
+    src = (245, 190)  # MAVSDK's ids
+    run_s(srv, 0.6)
+
+    def set_mode(main: int, sub: int = 0) -> int:
+        base = m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (m2.MAV_MODE_FLAG_SAFETY_ARMED if ap.armed else 0)
+        return ap.cmd_do_set_mode([float(base), float(main), float(sub), 0, 0, 0, 0], src, None)
+
+    def velocity_setpoint(vz: float) -> None:
+        ap.on_SET_POSITION_TARGET_LOCAL_NED(m2.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, m2.MAV_FRAME_LOCAL_NED, 0x09C7, 0, 0, 0, 0.0, 0.0, vz, 0, 0, 0, 0.0, 0), src)
+
+    # disarmed: OFFBOARD is accepted with no setpoint at all, and no failsafe acts
+    assert set_mode(px4.OFFBOARD_MAIN) == m2.MAV_RESULT_ACCEPTED and ap.mode == px4.OFFBOARD
+    run_s(srv, 1.5)
+    assert ap.mode == px4.OFFBOARD
+    assert ap.arming_refusal() == "Arming denied: No offboard signal"  # modeCheck.cpp
+    velocity_setpoint(0.0)
+    assert ap.arming_refusal() is None  # one setpoint is a signal
+    assert set_mode(px4.AUTO, 3) == m2.MAV_RESULT_ACCEPTED and ap.mode == px4.HOLD
+    ap.arm()
+    run_s(srv, 1.05)  # the setpoint is now older than COM_OF_LOSS_T (1 s)
+    # armed: refused without a fresh signal, answered TEMPORARILY_REJECTED (never DENIED)
+    assert set_mode(px4.OFFBOARD_MAIN) == m2.MAV_RESULT_TEMPORARILY_REJECTED and ap.mode == px4.HOLD
+    velocity_setpoint(-1.0)  # then one climb setpoint: accepted at once, and the vehicle climbs
+    assert set_mode(px4.OFFBOARD_MAIN) == m2.MAV_RESULT_ACCEPTED and ap.mode == px4.OFFBOARD
+    for _ in range(20):
+        velocity_setpoint(-1.0)
+        run_s(srv, 0.1)
+    assert ap.height_m() > 1.0
+    run_s(srv, 0.85)  # the newest setpoint is 0.95 s old
+    assert ap.mode == px4.OFFBOARD  # signal still within COM_OF_LOSS_T
+    run_s(srv, 0.1)
+    assert ap.mode == px4.HOLD  # lost: armed, it holds at once
+    assert set_mode(px4.AUTO, 6) == m2.MAV_RESULT_ACCEPTED and ap.mode == px4.LAND  # LAND is forced
+
+
+def test_ardupilot_takeoff_refusals_are_answered_as_arducopter_does(sim):
+    """GCS_MAVLINK_Copter::handle_MAV_CMD_NAV_TAKEOFF: a COMMAND_INT frame other than GLOBAL_RELATIVE_ALT
+    is DENIED; what Mode::do_user_takeoff refuses (a bad altitude, not in a take-off mode) is FAILED."""
+    from pymavlink.dialects.v20 import ardupilotmega as m2
+
+    srv = sim()
+    ap = srv.autopilots[0]
+    run_s(srv, 0.6)
+    src = (255, 190)
+    assert ap.set_mode(apm.GUIDED) is None
+    ap.arm()
+    assert ap.cmd_takeoff([0, 0, 0, 0, 0, 0, 0.0], src, None) == m2.MAV_RESULT_FAILED
+    assert ap.cmd_takeoff([0, 0, 0, 0, 0, 0, math.nan], src, None) == m2.MAV_RESULT_FAILED
+    assert ap.cmd_takeoff([0, 0, 0, 0, 0, 0, 5.0], src, m2.MAV_FRAME_GLOBAL) == m2.MAV_RESULT_DENIED
+    assert ap.cmd_takeoff([0, 0, 0, 0, 0, 0, 5.0], src, m2.MAV_FRAME_GLOBAL_RELATIVE_ALT) == m2.MAV_RESULT_ACCEPTED
+    run_s(srv, 5.0)
+    assert ap.height_m() == pytest.approx(5.0, abs=0.3)
