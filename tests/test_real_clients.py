@@ -35,6 +35,7 @@ CLIENTS = ROOT / "tests" / "clients"
 BIN = Path(sys.executable).parent
 FORMATION = str(BIN / "formation")
 PY = sys.executable
+MAVSDK_SPEEDUP = 3.0  # MAVSDK's timeouts are wall-clock: a faster vehicle only answers sooner
 
 
 def start_sim(tmp: Path, *args: str) -> subprocess.Popen:
@@ -102,16 +103,16 @@ def truth_events(tmp: Path) -> list[dict]:
     ("ardupilot", "tcpout://127.0.0.1:5760", ["streams"]),  # ArduCopter streams nothing until asked
 ])
 def test_mavsdk_offboard_flow(tmp_path: Path, autopilot: str, url: str, extra: list[str]) -> None:
-    # speed-up 2: MAVSDK's timeouts are wall-clock, the vehicle's answers only come sooner
-    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", "2", "--ready-delay", "1")
+    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", f"{MAVSDK_SPEEDUP:g}", "--ready-delay", "1")
     try:
         r = run_client([PY, "-W", "ignore", str(CLIENTS / "mavsdk_offboard.py"), url, "5", *extra], 90.0)
     finally:
         stop(sim)
     assert r.returncode == 0, r.stdout[-3000:]
     seen = last_json(r.stdout)
-    # 1 m/s north for 5 wall s = 10 simulated s (less the start and the stop's braking)
-    assert 8.0 < seen["north_m"] < 11.0 and abs(seen["east_m"]) < 0.5, seen
+    # 1 m/s north for 5 wall s = 5 x speed-up simulated s (less the start, more the stop's braking)
+    flown = 5.0 * MAVSDK_SPEEDUP
+    assert 0.8 * flown < seen["north_m"] < 1.1 * flown and abs(seen["east_m"]) < 0.5, seen
     assert seen["modes"] == ["OFFBOARD"], seen  # MAVSDK's name for GUIDED too
     assert seen["landed"]
     ev = truth_events(tmp_path)
@@ -120,7 +121,7 @@ def test_mavsdk_offboard_flow(tmp_path: Path, autopilot: str, url: str, extra: l
     assert ("OFFBOARD" if autopilot == "px4" else "GUIDED") in modes and modes[-1] in ("AUTO.LAND", "LAND"), modes
     traj = load_trajectory(tmp_path / "T" / "trajectory.csv", 1)
     assert traj.positions_m[-1, 0, 2] < 0.2  # back on the ground (mission ENU z)
-    assert traj.positions_m[:, 0, 1].max() > 8.0  # flew north
+    assert traj.positions_m[:, 0, 1].max() > 0.8 * flown  # flew north (mission ENU y)
 
 
 # -- MAVProxy --------------------------------------------------------------------------------------
@@ -131,11 +132,14 @@ def test_mavproxy_sees_five_vehicles_sets_guided_arms_and_reads_parameters(tmp_p
     n = 5
     sim = start_sim(tmp_path, "--count", str(n), "--ready-delay", "0.5")
     # MAVProxy's --cmd runs before the first heartbeat: commands go on stdin, paced (it reads them
-    # with input(); end of input stops it)
-    script = ["sleep 3"]
+    # with input(); end of input stops it). It fetches a vehicle's parameters when it is first selected,
+    # so they are shown in a second round.
+    script = ["sleep 2.5"]
     for k in range(1, n + 1):
-        script += [f"echo 'vehicle {k}'", "sleep 0.3", "echo 'mode GUIDED'", "sleep 0.4", "echo 'arm throttle'",
-                   "sleep 0.4", "echo 'param show SYSID_THISMAV'", "sleep 0.2"]
+        script += [f"echo 'vehicle {k}'", "sleep 0.3", "echo 'mode GUIDED'", "sleep 0.3", "echo 'arm throttle'",
+                   "sleep 0.3"]
+    for k in range(1, n + 1):
+        script += [f"echo 'vehicle {k}'", "sleep 0.2", "echo 'param show SYSID_THISMAV'", "sleep 0.2"]
     feeder = subprocess.Popen(["sh", "-c", "; ".join(script) + "; sleep 1"], stdout=subprocess.PIPE)
     masters = [f"--master={u}" for u in client_urls("ardupilot", n)]
     try:
@@ -172,7 +176,7 @@ def test_mavproxy_sees_five_vehicles_sets_guided_arms_and_reads_parameters(tmp_p
 @pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mavutil_script_takes_off_and_lands(tmp_path: Path, autopilot: str) -> None:
-    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", "4", "--ready-delay", "1")
+    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", "8", "--ready-delay", "1")
     try:
         r = run_client([PY, str(CLIENTS / "mavutil_takeoff_land.py"), autopilot], 60.0)
     finally:
