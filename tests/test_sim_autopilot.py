@@ -301,3 +301,23 @@ def test_ardupilot_takeoff_refusals_are_answered_as_arducopter_does(sim):
     assert ap.cmd_takeoff([0, 0, 0, 0, 0, 0, 5.0], src, m2.MAV_FRAME_GLOBAL_RELATIVE_ALT) == m2.MAV_RESULT_ACCEPTED
     run_s(srv, 5.0)
     assert ap.height_m() == pytest.approx(5.0, abs=0.3)
+
+
+@pytest.mark.parametrize("obl, rcl, expected", [(5, 2, "AUTO.LOITER"), (0, 2, "AUTO.RTL"), (0, 3, "AUTO.LAND"),
+                                                (4, 2, "AUTO.LAND"), (3, 1, "AUTO.RTL")])
+def test_px4_offboard_loss_takes_the_com_obl_rc_act_fallback(sim, obl, rcl, expected):
+    """failsafe.cpp: fromOffboardLossActParam; Position (0) without manual control -> NAV_RCL_ACT."""
+    from pymavlink.dialects.v20 import ardupilotmega as m2
+
+    srv = sim("px4")
+    ap = hover(srv)
+    ap.params.set("COM_OBL_RC_ACT", obl)
+    ap.params.set("NAV_RCL_ACT", rcl)
+    msg = m2.MAVLink_set_position_target_local_ned_message(0, 1, 1, m2.MAV_FRAME_LOCAL_NED, 0x09C7, 0, 0, 0,
+                                                           0.0, 0.0, 0.0, 0, 0, 0, 0.0, 0)
+    ap.on_SET_POSITION_TARGET_LOCAL_NED(msg, (255, 190))
+    assert ap.set_mode(px4.OFFBOARD) is None
+    run_s(srv, 0.95)
+    assert ap.mode == px4.OFFBOARD
+    run_s(srv, 0.1)
+    assert ap.mode_name(ap.mode) == expected

@@ -19,12 +19,16 @@ LAND 6. ACRO and the others are refused.
   delay). There is no minimum streaming time or rate: one setpoint is enough. OFFBOARD needs it to
   run (``mode_requirements.cpp``: ``mode_req_offboard_signal``). (PX4 runs the check at 10 Hz, so its
   verdict may lag a setpoint by up to 0.1 s; the simulator judges at once.)
-* Offboard loss: armed in OFFBOARD, the signal lost switches to Hold (AUTO.LOITER) at once, with a
-  STATUSTEXT (``Failsafe::checkModeFallback`` in ``src/modules/commander/failsafe/failsafe.cpp``, added
-  ``cannotBeDeferred``: no COM_FAIL_ACT_T delay). PX4 picks the fallback from COM_OBL_RC_ACT (default
-  0, Position mode, which without RC becomes the NAV_RCL_ACT action, Return by default); the
-  simulator always holds, what ``COM_OBL_RC_ACT = 5`` gives. Disarmed, no failsafe acts
-  (``FailsafeBase::getSelectedAction``: ``if (!state.armed) action = None``).
+* Offboard loss: armed in OFFBOARD, the signal lost switches at once, with a STATUSTEXT, to the
+  COM_OBL_RC_ACT fallback (``Failsafe::checkModeFallback`` and ``fromOffboardLossActParam`` in
+  ``src/modules/commander/failsafe/failsafe.cpp``, added ``cannotBeDeferred``: no COM_FAIL_ACT_T
+  delay): 0 Position, 1 Altitude, 2 Stabilized, each of which without valid manual control becomes
+  the NAV_RCL_ACT action (``manualControlLossFallbackAction``); 3 Return, 4 Land, 5 Hold (6 Terminate
+  and 7 Disarm are not modelled). PX4's default is 0 (so Return, NAV_RCL_ACT's default, without RC);
+  the simulator's is 5, Hold, the stop the ground station's safety checks assume. (PX4 keeps OFFBOARD
+  as the intended mode and returns to it when setpoints come back; the simulator stays in the
+  fallback.) Disarmed, no failsafe acts (``FailsafeBase::getSelectedAction``: ``if (!state.armed)
+  action = None``).
 * NAV_TAKEOFF: param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT above home), at least
   MIS_TAKEOFF_ALT above home; the vehicle climbs in AUTO.TAKEOFF and then switches to Hold.
 * Manual modes need MANUAL_CONTROL (from MAV_GCS_SYSID, i.e. 255) no older than COM_RC_LOSS_T; in
@@ -144,6 +148,16 @@ class PX4(Autopilot):
         if sp.pos is not None or sp.vel is not None:
             return self.estimate_valid()
         return True  # acceleration needs only the attitude, always valid here
+
+    def offboard_loss_mode(self) -> int:
+        """The COM_OBL_RC_ACT fallback (``fromOffboardLossActParam``); a manual one without valid manual
+        control becomes the NAV_RCL_ACT action (``manualControlLossFallbackAction``)."""
+        p = self.params.get
+        act = int(p("COM_OBL_RC_ACT"))
+        manual = {0: px4_mode(POSCTL), 1: px4_mode(ALTCTL), 2: px4_mode(STABILIZED)}.get(act)
+        if manual is not None:
+            return manual if self.manual_valid() else {1: HOLD, 2: RTL, 3: LAND}[int(p("NAV_RCL_ACT"))]
+        return {3: RTL, 4: LAND, 5: HOLD}[act]
 
     def can_run(self, mode: int) -> str | None:
         """Why ``mode`` cannot run now (``HealthAndArmingChecks::canRun``; mode_requirements.cpp), or None."""
@@ -406,9 +420,11 @@ class PX4(Autopilot):
             return
         mode = self.mode
         if mode == OFFBOARD and self.armed and not self.offboard_signal():
-            self.statustext("Failsafe: offboard setpoints lost, holding", m2.MAV_SEVERITY_CRITICAL)
+            target = self.offboard_loss_mode()
+            self.statustext(f"Failsafe: offboard setpoints lost, switching to {MODE_NAMES[target]}",
+                            m2.MAV_SEVERITY_CRITICAL)
             self.event("setpoint_timeout", {"kind": "offboard", "age_s": round(self.t - self.sp_last_t, 3)})
-            self._enter(HOLD, reason="offboard loss")
+            self._enter(target, reason="offboard loss")
             return
         if not self.armed:
             if self.behaviour != Behaviour.GROUND:
