@@ -40,9 +40,9 @@ MAVSDK_SPEEDUP = 3.0  # MAVSDK's timeouts are wall-clock: a faster vehicle only 
 
 def start_sim(tmp: Path, *args: str) -> subprocess.Popen:
     """``formation sim ARGS --log tmp/T``, returned once it serves (its start-up line is printed)."""
-    out = open(tmp / "sim.out", "w")  # noqa: SIM115 - closed by stop_sim's caller via the process
-    proc = subprocess.Popen([FORMATION, "sim", *args, "--log", str(tmp / "T")], stdout=out,
-                            stderr=subprocess.STDOUT)
+    with open(tmp / "sim.out", "w") as out:  # the child keeps its own copy of the descriptor
+        proc = subprocess.Popen([FORMATION, "sim", *args, "--log", str(tmp / "T")], stdout=out,
+                                stderr=subprocess.STDOUT)
     end = time.monotonic() + 60.0  # a fresh checkout loads (compiles) the physics kernel first
     while time.monotonic() < end:
         if "Ctrl-C to stop" in (tmp / "sim.out").read_text():
