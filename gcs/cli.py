@@ -47,7 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="vehicle link, repeatable, any order (vehicles are told apart by system id; "
                         "vehicles.system_ids gives the formation order): udpout:H:P, udpin:H:P, udpbcast:H:P, "
                         "tcp:H:P, tcpin:H:P, DEVICE[,BAUD] or a MAVSDK URL (a bare H:P or udp:H:P listens, as "
-                        "in pymavlink); default: vehicles.links of the scenario, else udpout:127.0.0.1:14540+i")
+                        "in pymavlink); default: vehicles.links of the scenario, else the SITL ports of --autopilot "
+                        "(px4: udpin:127.0.0.1:14540+i, one link on 14549 for i >= 9; ardupilot and auto: "
+                        "tcp:127.0.0.1:5760+10i), which `formation sim` serves by default")
     p.add_argument("--autopilot", choices=("auto", "ardupilot", "px4"), default="auto",
                    help="autopilot strategy (auto: from each vehicle's heartbeat)")
     p.add_argument("--joystick", default="udpin:127.0.0.1:14600", metavar="URL", type=url_type(KINDS, none=True),
@@ -117,9 +119,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE
     n = scenario.n_vehicles
+    from mavio.ports import client_urls, default_layout
+
+    # a real SITL's ports, which `formation sim --autopilot X` serves by default (auto: sim's default, ardupilot)
+    default_urls = client_urls(default_layout("px4" if args.autopilot == "px4" else "ardupilot"), n)
     try:  # the scenario's vehicles.links were checked by its loader
-        urls = args.vehicle or [parse_url(u) for u in scenario.vehicles.links] or \
-            [parse_url(f"udpout:127.0.0.1:{14540 + i}") for i in range(n)]
+        urls = args.vehicle or [parse_url(u) for u in scenario.vehicles.links] or [parse_url(u) for u in default_urls]
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.USAGE

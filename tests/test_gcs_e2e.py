@@ -50,8 +50,8 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 def start_sim(tmp: Path, port: int, autopilot: str = "ardupilot", *extra: str) -> subprocess.Popen:
     return subprocess.Popen([FORMATION, "sim", SCENARIO, "--count", "5", "--speedup", str(SPEEDUP),
-                             "--base-port", str(port), "--autopilot", autopilot, "--run-dir", str(tmp / "T"),
-                             "--lockstep", *extra],
+                             "--ports", "base", "--base-port", str(port), "--autopilot", autopilot,
+                             "--run-dir", str(tmp / "T"), "--lockstep", *extra],
                             stdout=open(tmp / "sim.out", "w"), stderr=subprocess.STDOUT)
 
 
