@@ -1,4 +1,4 @@
-"""``formation sim [SCENARIO]``: simulated MAVLink quadrotors on the real SITLs' ports until Ctrl-C / SIGTERM (exit 130).
+"""``formation sim [SCENARIO]``: simulated MAVLink quadrotors on the real SITLs' ports until Ctrl-C (exit 130).
 
 Ports (``--ports``, :mod:`mavio.ports`, :mod:`sim.transport`): ``px4`` (the default with ``--autopilot
 px4``) is PX4 SITL's offboard link, vehicle i binds UDP 14580+i and sends to 127.0.0.1:14540+i (14549 for
@@ -44,8 +44,8 @@ start positions around its origin, with its obstacles, floor and scripted faults
 stopped; --speedup runs faster than real time (link impairments act in simulated time)."""
 
 EXAMPLES = (
-    ("formation sim configs/scenario1.yaml --count 5", "five ArduCopters on TCP 5760, 5770, .. 5800 (ArduPilot SITL's)"),
-    ("formation sim --autopilot px4 --count 2", "two PX4 vehicles sending to UDP 14540, 14541 (PX4 SITL's offboard link)"),
+    ("formation sim configs/scenario1.yaml --count 5", "five ArduCopters on TCP 5760, 5770, .. 5800 (as SITL)"),
+    ("formation sim --autopilot px4 --count 2", "two PX4 vehicles sending to UDP 14540, 14541 (as PX4 SITL)"),
     ("formation sim configs/scenario1.yaml --loss 0.1 --delay-ms 50 --run-dir runs/truth",
      "lossy links, the true trajectory written to runs/truth"),
 )

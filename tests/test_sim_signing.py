@@ -185,7 +185,8 @@ def test_formation_sim_key_over_udp(tmp_path):
     for attempt in range(5):
         port = 34900 + 10 * attempt + os.getpid() % 5 * 2
         proc = subprocess.Popen([str(ROOT / ".venv" / "bin" / "formation"), "sim", "--key", str(key_file),
-                                 "--ports", "base", "--base-port", str(port), "--speedup", "5", "--ready-delay-s", "0.5"],
+                                 "--ports", "base", "--base-port", str(port), "--speedup", "5",
+                                 "--ready-delay-s", "0.5"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
         signed = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
         plain = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190)
