@@ -39,7 +39,7 @@ EXIT_INTERRUPTED = 130
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "check": ("formation.check_cmd", "check a scenario against the paper's assumptions"),
     "simulate": ("formation.simulate", "fly a scenario in-process (no network) and write a run directory"),
-    "sim": ("sim.cli", "run simulated MAVLink quadrotors (ArduPilot or PX4) on UDP ports"),
+    "sim": ("sim.cli", "run simulated MAVLink quadrotors (ArduPilot or PX4) on the real SITLs' ports"),
     "gcs": ("gcs.cli", "fly the formation over MAVLink (the ground station)"),
     "netem": ("sim.netem", "UDP relay that impairs a link (loss, outages, delay, jitter, duplicates, reordering)"),
     "report": ("formation.report", "draw the plots of a run directory"),
