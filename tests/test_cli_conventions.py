@@ -190,7 +190,7 @@ def _sigint(argv: list[str], ready: str, stream_name: str) -> tuple[int, str]:
 
 @pytest.mark.slow
 def test_ctrl_c_exits_130_in_sim():
-    code, _ = _sigint(["sim", "--count", "1", "--base-port", "27640"], "Ctrl-C to stop", "stdout")
+    code, _ = _sigint(["sim", "--count", "1", "--ports", "base", "--base-port", "27640"], "Ctrl-C to stop", "stdout")
     assert code == 130
 
 

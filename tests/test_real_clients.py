@@ -39,9 +39,9 @@ MAVSDK_SPEEDUP = 3.0  # MAVSDK's timeouts are wall-clock: a faster vehicle only 
 
 
 def start_sim(tmp: Path, *args: str) -> subprocess.Popen:
-    """``formation sim ARGS --log tmp/T``, returned once it serves (its start-up line is printed)."""
+    """``formation sim ARGS --run-dir tmp/T``, returned once it serves (its start-up line is printed)."""
     with open(tmp / "sim.out", "w") as out:  # the child keeps its own copy of the descriptor
-        proc = subprocess.Popen([FORMATION, "sim", *args, "--log", str(tmp / "T")], stdout=out,
+        proc = subprocess.Popen([FORMATION, "sim", *args, "--run-dir", str(tmp / "T")], stdout=out,
                                 stderr=subprocess.STDOUT)
     end = time.monotonic() + 60.0  # a fresh checkout loads (compiles) the physics kernel first
     while time.monotonic() < end:
@@ -103,7 +103,7 @@ def truth_events(tmp: Path) -> list[dict]:
     ("ardupilot", "tcpout://127.0.0.1:5760", ["streams"]),  # ArduCopter streams nothing until asked
 ])
 def test_mavsdk_offboard_flow(tmp_path: Path, autopilot: str, url: str, extra: list[str]) -> None:
-    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", f"{MAVSDK_SPEEDUP:g}", "--ready-delay", "1")
+    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", f"{MAVSDK_SPEEDUP:g}", "--ready-delay-s", "1")
     try:
         r = run_client([PY, "-W", "ignore", str(CLIENTS / "mavsdk_offboard.py"), url, "5", *extra], 90.0)
     finally:
@@ -130,7 +130,7 @@ def test_mavsdk_offboard_flow(tmp_path: Path, autopilot: str, url: str, extra: l
 @pytest.mark.slow
 def test_mavproxy_sees_five_vehicles_sets_guided_arms_and_reads_parameters(tmp_path: Path) -> None:
     n = 5
-    sim = start_sim(tmp_path, "--count", str(n), "--ready-delay", "0.5")
+    sim = start_sim(tmp_path, "--count", str(n), "--ready-delay-s", "0.5")
     # MAVProxy's --cmd runs before the first heartbeat: commands go on stdin, paced (it reads them
     # with input(); end of input stops it). It fetches a vehicle's parameters when it is first selected,
     # so they are shown in a second round.
@@ -176,7 +176,7 @@ def test_mavproxy_sees_five_vehicles_sets_guided_arms_and_reads_parameters(tmp_p
 @pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mavutil_script_takes_off_and_lands(tmp_path: Path, autopilot: str) -> None:
-    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", "8", "--ready-delay", "1")
+    sim = start_sim(tmp_path, "--autopilot", autopilot, "--speedup", "8", "--ready-delay-s", "1")
     try:
         r = run_client([PY, str(CLIENTS / "mavutil_takeoff_land.py"), autopilot], 60.0)
     finally:
@@ -205,8 +205,8 @@ def test_demo_flies_on_the_px4_and_ardupilot_layouts(tmp_path: Path) -> None:
     procs = {}
     for k, autopilot in enumerate(("px4", "ardupilot")):
         procs[autopilot] = subprocess.Popen(
-            [FORMATION, "demo", "--config", str(config), "--autopilot", autopilot, "--speedup", "10",
-             "--out", str(tmp_path / autopilot), "--quiet", "--joystick-port", str(14600 + k)],
+            [FORMATION, "demo", str(config), "--autopilot", autopilot, "--speedup", "10",
+             "--run-dir", str(tmp_path / autopilot), "--quiet", "--joystick-port", str(14600 + k)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     outs = {}
     for autopilot, p in procs.items():
