@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import struct
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -49,7 +50,7 @@ if _SETPOINT_RECORD.itemsize != _SETPOINT.size or _SETPOINT.format != "<Ifffffff
                       "not as velocity_payloads packs it")
 
 EKF_REQUIRED = 1 | 2 | 16 | 512  # attitude, horizontal velocity, absolute position, predicted position
-MAV_PARAM_TYPE_REAL32 = 9
+MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32 = 6, 9
 
 
 class VehicleTimeoutError(TimeoutError):
@@ -102,6 +103,9 @@ class Autopilot:
     name = "generic"
     offboard_mode_name = "?"
     setpoint_timeout_param: str | None = None  # REAL32 s: no new velocity setpoint for this long -> the vehicle stops
+    # INT32 (name, value, its meaning) that makes that stop a stop-and-hold, where a parameter chooses the
+    # reaction (ArduCopter's GUIDED always holds): set and restored with the timeout (gcs.setpoint_timeout)
+    loss_action_param: tuple[str, int, str] | None = None
     velocity_frame = MAV_FRAME_BODY_NED
     mode_before_arm = True  # switch to the offboard mode before arming (ArduPilot GUIDED)
     prestream_s = 0.0  # setpoints that must stream before switching to the offboard mode
@@ -249,14 +253,40 @@ class Autopilot:
         raise ParamError(v.sysid, name, f"no answer to PARAM_REQUEST_READ ({n} attempts, "
                                         f"{self._timeout(v):.2g} s each)")
 
+    def int_param_value(self, value: int) -> float:
+        """An INT32 parameter's value as PARAM_SET / PARAM_VALUE carry it: ArduPilot sends the number as a
+        float (a C cast); PX4 overrides this (bytewise)."""
+        return float(value)
+
+    def int_from_param(self, value: float) -> int:
+        """The INT32 a PARAM_VALUE's ``param_value`` carries (the inverse of :meth:`int_param_value`)."""
+        return int(round(value))
+
+    async def get_int_param(self, v: VehicleState, name: str) -> int:
+        """An INT32 parameter by name, decoded as this autopilot encodes it; ParamError as :meth:`get_param`."""
+        return self.int_from_param(await self.get_param(v, name))
+
+    async def set_int_param(self, v: VehicleState, name: str, value: int) -> int:
+        """:meth:`set_param` for an INT32 parameter: sent encoded as this autopilot reads it, the echo and the
+        read back compared as integers. Returns the value read back."""
+        back = await self.set_param(v, name, self.int_param_value(value), MAV_PARAM_TYPE_INT32,
+                                    same=lambda got: self.int_from_param(got) == value, shown=str(value))
+        return self.int_from_param(back)
+
     async def set_param(self, v: VehicleState, name: str, value: float,
-                        param_type: int = MAV_PARAM_TYPE_REAL32) -> float:
+                        param_type: int = MAV_PARAM_TYPE_REAL32, same: Callable[[float], bool] | None = None,
+                        shown: str | None = None) -> float:
         """PARAM_SET ``name`` = ``value`` and confirm it twice: by the PARAM_VALUE the autopilot answers a
         PARAM_SET with (ArduPilot and PX4 both do) and by a read back (PARAM_REQUEST_READ), each compared as
-        a float32. A missing echo is retried like a command; an echo of another value (refused, e.g. out of
+        a float32 (or by ``same``, for values that are not numbers on the wire; ``shown`` names the value in
+        errors). A missing echo is retried like a command; an echo of another value (refused, e.g. out of
         range, or a late answer to an earlier request) is sent again, and raises ParamError once every
-        attempt saw one. Returns the value read back."""
+        attempt saw one. Returns the value read back (as the wire carries it)."""
         want = float(np.float32(value))
+        if same is None:
+            def same(got: float) -> bool:
+                return same_float32(got, want)
+        said_value = shown if shown is not None else f"{want:g}"
         n = 1 + self._retries()
         others: list[float] = []
         said = v.wait_message("STATUSTEXT", lambda m: name in _text(m))  # why, if the autopilot says
@@ -268,7 +298,7 @@ class Autopilot:
                 msg = await asyncio.wait_for(fut, self._timeout(v))
             except TimeoutError:
                 continue
-            if same_float32(msg.param_value, want):
+            if same(float(msg.param_value)):
                 echoed = True
                 break
             others.append(float(msg.param_value))
@@ -276,17 +306,24 @@ class Autopilot:
         said.cancel()
         if not echoed:
             if others:
-                raise ParamError(v.sysid, name, f"PARAM_SET {want:g} refused: the vehicle answered "
-                                                f"{others[-1]:g} ({len(others)} of {n} attempts; out of range?){hint}")
-            raise ParamError(v.sysid, name, f"no answer to PARAM_SET {want:g} ({n} attempts, "
+                raise ParamError(v.sysid, name, f"PARAM_SET {said_value} refused: the vehicle answered "
+                                                f"{self._shown(others[-1], shown)} ({len(others)} of {n} attempts; "
+                                                f"out of range?){hint}")
+            raise ParamError(v.sysid, name, f"no answer to PARAM_SET {said_value} ({n} attempts, "
                                             f"{self._timeout(v):.2g} s each){hint}")
         try:
             back = await self.get_param(v, name)
         except ParamError as exc:
-            raise ParamError(v.sysid, name, f"PARAM_SET {want:g} echoed, but {exc.what} for the read back") from None
-        if not same_float32(back, want):
-            raise ParamError(v.sysid, name, f"PARAM_SET {want:g} echoed, but it reads back {back:g}")
+            raise ParamError(v.sysid, name,
+                             f"PARAM_SET {said_value} echoed, but {exc.what} for the read back") from None
+        if not same(back):
+            raise ParamError(v.sysid, name,
+                             f"PARAM_SET {said_value} echoed, but it reads back {self._shown(back, shown)}")
         return back
+
+    def _shown(self, wire: float, shown: str | None) -> str:
+        """A PARAM_VALUE's value for an error message: an INT32 (``shown`` given) decoded, else the float."""
+        return str(self.int_from_param(wire)) if shown is not None else f"{wire:g}"
 
     async def gcs_sysid_warning(self, v: VehicleState, gcs_sysid: int) -> str | None:
         """A warning when the vehicle expects another ground-station system id (None: fine or unknown)."""
@@ -376,6 +413,9 @@ class PX4(Autopilot):
     name = "px4"
     offboard_mode_name = "OFFBOARD"
     setpoint_timeout_param = "COM_OF_LOSS_T"  # offboard setpoint loss time before the failsafe (default 1 s)
+    # failsafe.cpp fromOffboardLossActParam: 5 = Hold. PX4's default 0 (Position) becomes the NAV_RCL_ACT
+    # action without RC or joystick: Return by default, a climb and a flight home instead of a stop
+    loss_action_param = ("COM_OBL_RC_ACT", 5, "Hold")
     velocity_frame = MAV_FRAME_BODY_NED
     mode_before_arm = False
     prestream_s = 1.0
@@ -384,6 +424,13 @@ class PX4(Autopilot):
     AUTO_LAND = 6
     MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
     AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+
+    def int_param_value(self, value: int) -> float:
+        # PX4 sends integer parameters bytewise in the float (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+        return float(struct.unpack("<f", struct.pack("<i", value))[0])
+
+    def int_from_param(self, value: float) -> int:
+        return int(struct.unpack("<i", struct.pack("<f", value))[0])
 
     @staticmethod
     def _main_sub(v: VehicleState) -> tuple[int, int]:

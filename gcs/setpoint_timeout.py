@@ -17,6 +17,11 @@ PX4 (both REAL32 seconds; :attr:`gcs.adapters.Autopilot.setpoint_timeout_param`)
 - Re-attach (vehicles found armed): read, remember, set the scenario's value while they are held and
   landed (failures logged: they must come down anyway), restore after landing.
 
+Where a parameter chooses what the stop is (PX4's ``COM_OBL_RC_ACT``,
+:attr:`gcs.adapters.Autopilot.loss_action_param`; PX4's default 0 flies home without RC), it is set to
+the stop-and-hold value the same way, right after the timeout, and restored with it; with
+``--keep-setpoint-timeout`` a vehicle whose own action is not that value is refused.
+
 ``summary()`` goes to summary.json as ``setpoint_timeout``.
 """
 
@@ -53,6 +58,11 @@ class SetpointTimeouts:
         self.findings: dict[int, list[dict[str, Any]]] = {}  # --keep: sysid -> failed findings
         self._pending: asyncio.Task | None = None
         self._judged: dict[float, list[Any]] = {}  # value -> its failed findings (one judgement per value)
+        # the loss action (loss_action_param), per sysid: its parameter, the value read first, touched / restored
+        self.action_params: dict[int, tuple[str, int, str]] = {}
+        self.action_previous: dict[int, int] = {}
+        self.action_touched: list[int] = []
+        self.action_restored: list[int] = []
 
     # -- before arming --------------------------------------------------------------------
     async def configure(self, vehicles: Sequence[VehicleState], adapters: Sequence[Autopilot],
@@ -83,11 +93,30 @@ class SetpointTimeouts:
                     f"vehicle {v.sysid}: its own {name} = {prev:g} s (--keep-setpoint-timeout) fails "
                     + "; ".join(f"check {getattr(f, 'name', '?')}: {getattr(f, 'detail', '')}" for f in failed))
             self.event(f"vehicle {v.sysid}: {name} = {prev:g} s kept (--keep-setpoint-timeout; checks pass)")
+        else:
+            self.touched.append(v.sysid)
+            await a.set_param(v, name, self.seconds)
+            self.confirmed.append(v.sysid)
+            self.event(f"vehicle {v.sysid}: {name} {prev:g} -> {self.seconds:g} s (confirmed)")
+        await self._configure_action(v, a)
+
+    async def _configure_action(self, v: VehicleState, a: Autopilot) -> None:
+        """The loss action set to stop-and-hold (and confirmed), or, with ``keep``, found so already."""
+        if a.loss_action_param is None:
             return
-        self.touched.append(v.sysid)
-        await a.set_param(v, name, self.seconds)
-        self.confirmed.append(v.sysid)
-        self.event(f"vehicle {v.sysid}: {name} {prev:g} -> {self.seconds:g} s (confirmed)")
+        name, want, meaning = self.action_params[v.sysid] = a.loss_action_param
+        prev = await a.get_int_param(v, name)
+        self.action_previous[v.sysid] = prev
+        if prev == want:
+            self.event(f"vehicle {v.sysid}: {name} = {want} ({meaning}) already")
+            return
+        if self.keep:
+            raise SetpointTimeoutError(
+                f"vehicle {v.sysid}: its own {name} = {prev} (--keep-setpoint-timeout): a lost setpoint stream "
+                f"would not make it stop and hold; set {name} = {want} ({meaning}) or let the ground station set it")
+        self.action_touched.append(v.sysid)
+        await a.set_int_param(v, name, want)
+        self.event(f"vehicle {v.sysid}: {name} {prev} -> {want} ({meaning}, confirmed)")
 
     def _param(self, v: VehicleState, a: Autopilot) -> str:
         name = a.setpoint_timeout_param
@@ -139,6 +168,22 @@ class SetpointTimeouts:
         todo = [(v, a) for v, a in zip(vehicles, adapters, strict=True) if v.sysid in self.touched
                 and v.sysid not in self.restored]
         await asyncio.gather(*[self._restore_one(v, a) for v, a in todo], return_exceptions=True)
+        todo = [(v, a) for v, a in zip(vehicles, adapters, strict=True) if v.sysid in self.action_touched
+                and v.sysid not in self.action_restored]
+        await asyncio.gather(*[self._restore_action(v, a) for v, a in todo], return_exceptions=True)
+
+    async def _restore_action(self, v: VehicleState, a: Autopilot) -> None:
+        (name, want, meaning), prev = self.action_params[v.sysid], self.action_previous[v.sysid]
+        if v.armed:
+            self.event(f"vehicle {v.sysid}: {name} not restored to {prev}: still armed (keeps {want}, {meaning})")
+            return
+        try:
+            await a.set_int_param(v, name, prev)
+        except Exception as exc:  # noqa: BLE001 - a restore failure is logged, never fatal
+            self.event(f"warning: vehicle {v.sysid}: {name} not restored to {prev}: {exc}")
+            return
+        self.action_restored.append(v.sysid)
+        self.event(f"vehicle {v.sysid}: {name} {want} -> {prev} (restored, confirmed)")
 
     async def _restore_one(self, v: VehicleState, a: Autopilot) -> None:
         name, prev = self.params[v.sysid], self.previous[v.sysid]
@@ -169,4 +214,11 @@ class SetpointTimeouts:
             "not_restored": {str(k): v for k, v in sorted(self.not_restored.items())},
             "refused": self.refused,
             **({"failed_checks": {str(k): v for k, v in sorted(self.findings.items())}} if self.findings else {}),
+            **({"loss_action": {
+                "param": sorted({p[0] for p in self.action_params.values()}),
+                "set": sorted({p[1] for p in self.action_params.values()}),
+                "previous": {str(k): v for k, v in sorted(self.action_previous.items())},
+                "touched": sorted(self.action_touched),
+                "restored": sorted(self.action_restored),
+            }} if self.action_params else {}),
         }

@@ -170,9 +170,9 @@ def px4_params(sysid: int) -> ParamTable:
     s = [
         ParamSpec("MAV_SYS_ID", sysid, INT32, 1, 250, "", "this vehicle's MAVLink system id (applies at once)"),
         ParamSpec("COM_OF_LOSS_T", 1.0, REAL32, 0.0, 60.0, "s", "offboard setpoint loss timeout"),
-        # PX4's default is 0 (Position, which without manual control becomes NAV_RCL_ACT: Return); the
-        # simulator's is 5, the stop-and-hold the ground station's safety checks assume (sim/autopilot/px4.py)
-        ParamSpec("COM_OBL_RC_ACT", 5, INT32, 0, 5, "", "offboard loss: 0 Position, 1 Altitude, 2 Stabilized "
+        # PX4's default 0 (Position, which without manual control becomes NAV_RCL_ACT: Return), so a ground
+        # station that does not set 5 (Hold) sees what a real PX4 does (gcs.setpoint_timeout sets it)
+        ParamSpec("COM_OBL_RC_ACT", 0, INT32, 0, 5, "", "offboard loss: 0 Position, 1 Altitude, 2 Stabilized "
                   "(without manual control: NAV_RCL_ACT), 3 Return, 4 Land, 5 Hold"),
         ParamSpec("COM_DISARM_PRFLT", 10.0, REAL32, -1.0, 20.0, "s", "disarm if no takeoff (<= 0: off)"),
         ParamSpec("COM_DISARM_LAND", 2.0, REAL32, -1.0, 20.0, "s", "disarm after landing (<= 0: off)"),

@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import math
 import socket
+import struct
 import time
 
 import numpy as np
@@ -27,6 +28,7 @@ from mavio.geo import TangentPlane
 GUIDED, LAND, LOITER = 4, 9, 5
 PX4_OFFBOARD = 6 << 16
 PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+PX4_AUTO_RTL = (4 << 16) | (5 << 24)
 PX4_AUTO_TAKEOFF = (4 << 16) | (2 << 24)
 PX4_AUTO_LAND = (4 << 16) | (6 << 24)
 
@@ -70,6 +72,8 @@ class FakeVehicle:
         self.timeout_param = "GUID_TIMEOUT" if autopilot == "ardupilot" else "COM_OF_LOSS_T"
         self.params[self.timeout_param] = 3.0 if autopilot == "ardupilot" else 1.0  # the autopilots' defaults
         self.real_params = {"GUID_TIMEOUT", "COM_OF_LOSS_T"}
+        if autopilot == "px4":
+            self.params["COM_OBL_RC_ACT"] = 0.0  # PX4's default (Position: Return without RC), INT32 bytewise
         # parameter faults: None; "silent" (PARAM_SET unanswered); "refuse" (answered with the unchanged
         # value); "lie" (echoes the new value, keeps the old one); "no-read" (PARAM_REQUEST_READ unanswered)
         # (both for the setpoint timeout parameter only)
@@ -182,6 +186,10 @@ class FakeVehicle:
         elif t == "MANUAL_CONTROL":
             self.manual_control.append(m)
 
+    def px4_int(self, name: str) -> int:
+        """An INT32 parameter of the PX4 fake, stored as the wire carries it (bytewise in the float)."""
+        return int(struct.unpack("<i", struct.pack("<f", self.params[name]))[0])
+
     def send_param(self, name: str, value: float) -> None:
         names = sorted(self.params)
         self.send(mavlink2.MAVLink_param_value_message(name.encode(), value, 9 if name in self.real_params else 6,
@@ -263,7 +271,8 @@ class FakeVehicle:
                 timeout = self.params[self.timeout_param]
                 target = self.vel_cmd if self.t - self.last_sp_t <= timeout else np.zeros(3)
                 if self.autopilot == "px4" and self.t - self.last_sp_t > timeout:
-                    self.set_mode(PX4_AUTO_LOITER)
+                    # COM_OBL_RC_ACT 5 holds; anything else without RC flies home (NAV_RCL_ACT's default)
+                    self.set_mode(PX4_AUTO_LOITER if self.px4_int("COM_OBL_RC_ACT") == 5 else PX4_AUTO_RTL)
         self.vel += (target - self.vel) * min(1.0, dt / 0.15)
         self.pos += self.vel * dt
         if self.pos[2] <= self.ground_z:

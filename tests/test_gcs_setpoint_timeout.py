@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from test_gcs_fakevehicle import FakeFleet, fleet_for
@@ -106,6 +107,19 @@ def test_sim_flies_with_the_scenario_timeout_and_gets_its_own_back(tmp_path, aut
     assert st["param"] == param and st["set"] == value and st["kept"] is False
     assert st["previous"] == {str(k): pytest.approx(default) for k in range(1, 6)}
     assert st["confirmed"] == st["restored"] == [1, 2, 3, 4, 5] and st["refused"] is None
+    if autopilot == "px4":  # the offboard-loss action: Hold while armed, PX4's own default (0, Return) after
+        for i in range(5):
+            acts = [(e["kind"], e["detail"]["value"] if e["kind"] == "param_set" else None) for e in events
+                    if e["id"] == i and (e["kind"] in ("armed", "disarmed") or
+                                         (e["kind"] == "param_set" and e["detail"]["name"] == "COM_OBL_RC_ACT"))]
+            assert acts == [("param_set", 5), ("armed", None), ("disarmed", None), ("param_set", 0)], acts
+            assert f"vehicle {i + 1}: COM_OBL_RC_ACT 0 -> 5 (Hold, confirmed)" in log
+            assert f"vehicle {i + 1}: COM_OBL_RC_ACT 5 -> 0 (restored, confirmed)" in log
+        assert st["loss_action"] == {"param": ["COM_OBL_RC_ACT"], "set": [5],
+                                     "previous": {str(k): 0 for k in range(1, 6)},
+                                     "touched": [1, 2, 3, 4, 5], "restored": [1, 2, 3, 4, 5]}
+    else:
+        assert "loss_action" not in st  # ArduCopter's GUIDED always stops and holds
     # the order in the ground station's log: confirmed before the first arming, restored after the last disarm
     assert log.index("(confirmed)") < log.index(": armed")
     assert log.rindex("(restored, confirmed)") > log.index("disarmed:")
@@ -261,6 +275,42 @@ def test_keep_takes_a_value_that_passes_and_sets_nothing(tmp_path, monkeypatch):
     assert all(f.params["GUID_TIMEOUT"] == 1.5 for f in fakes)
     st = summary_of(out)["setpoint_timeout"]
     assert st["kept"] is True and st["previous"] == {str(k): 1.5 for k in range(1, 6)} and st["restored"] == []
+
+
+def test_keep_refuses_a_px4_whose_offboard_loss_would_fly_home(tmp_path):
+    """COM_OF_LOSS_T passes the checks, but COM_OBL_RC_ACT is PX4's default 0 (Position, which without RC is
+    NAV_RCL_ACT = Return): kept, a lost setpoint stream would fly it home instead of holding: refused."""
+    sc = short_scenario(tmp_path)
+
+    def setup(fakes):
+        for f in fakes:
+            f.params["COM_OF_LOSS_T"] = sc.safety.setpoint_timeout_s  # the scenario's own: the checks pass
+        fakes[2].params["COM_OBL_RC_ACT"] = float(np.frombuffer(np.int32(5).tobytes(), np.float32)[0])  # Hold
+
+    out = tmp_path / "run"
+    code, fakes = fly_fakes(sc, 36445, out, autopilot="px4", setup=setup, keep=True)
+    log = events_of(out)
+    assert code == ExitCode.STARTUP, log
+    assert ("vehicle 1: its own COM_OBL_RC_ACT = 0 (--keep-setpoint-timeout): a lost setpoint stream would not "
+            "make it stop and hold; set COM_OBL_RC_ACT = 5 (Hold)") in log
+    assert "vehicle 3: COM_OBL_RC_ACT = 5 (Hold) already" in log
+    assert not [s for f in fakes for s in f.param_sets]  # --keep-setpoint-timeout sets nothing
+    assert not any(f.armed for f in fakes)
+    st = summary_of(out)["setpoint_timeout"]
+    assert st["loss_action"]["previous"] == {"1": 0, "2": 0, "3": 5, "4": 0, "5": 0}
+    assert st["loss_action"]["touched"] == []
+
+
+def test_px4_int32_parameters_go_bytewise_and_arducopter_ones_as_numbers():
+    """PX4 carries INT32 parameter values bytewise in PARAM_VALUE's float (the sim and its PARAM_VALUE too);
+    ArduPilot as the number (a C cast)."""
+    from gcs.adapters import PX4, ArduPilot
+
+    px4, apm = PX4(None), ArduPilot(None)  # type: ignore[arg-type]  # no commands sent here
+    wire = px4.int_param_value(5)
+    assert np.float32(wire).tobytes() == np.int32(5).tobytes() and px4.int_from_param(wire) == 5
+    assert px4.int_from_param(px4.int_param_value(-3)) == -3 and px4.int_param_value(0) == 0.0
+    assert apm.int_param_value(5) == 5.0 and apm.int_from_param(5.0) == 5
 
 
 def test_reattach_sets_the_timeout_while_landing_them_and_restores_it_after(tmp_path):

@@ -171,6 +171,7 @@ def test_px4_offboard_global_int_setpoints_and_loss_to_hold(sim):
 
     srv = sim("px4")
     ap = hover(srv)
+    ap.params.set("COM_OBL_RC_ACT", 5)  # Hold on offboard loss (PX4's default 0 flies home without RC)
     lat, lon, _ = enu_to_geodetic(np.array([2.0, -3.0, 0.0]), srv.world.origin)
     msg = m2.MAVLink_set_position_target_global_int_message(0, 1, 1, m2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                                                             0b1101_1111_1000, int(round(lat * 1e7)),
@@ -248,6 +249,7 @@ def test_px4_offboard_switch_rules_follow_px4s_code(sim):
 
     srv = sim("px4")
     ap = srv.autopilots[0]
+    ap.params.set("COM_OBL_RC_ACT", 5)  # Hold on offboard loss (PX4's default 0 flies home without RC)
     src = (245, 190)  # MAVSDK's ids
     run_s(srv, 0.6)
 

@@ -313,7 +313,9 @@ def test_full_flight_over_udp(make_server, clients, autopilot):
     last_rx = ap.setpoint.t_rx if autopilot == "ardupilot" else ap.sp_last_t  # vehicle side, exact
 
     # stop sending: ArduPilot keeps the velocity for GUID_TIMEOUT (3 s) then stops and holds in GUIDED;
-    # PX4 falls back to Hold after COM_OF_LOSS_T (1 s)
+    # PX4 falls back to Hold after COM_OF_LOSS_T (1 s) with COM_OBL_RC_ACT = 5, as the ground station sets it
+    if autopilot == "px4":
+        ap.params.set("COM_OBL_RC_ACT", 5)
     timeout = 3.0 if autopilot == "ardupilot" else 1.0
     t_mid = last_sent + int(1000 * (timeout - 0.5))
     c.fly(lambda c: c.tb_ms >= t_mid, max_sim_s=timeout)

@@ -24,8 +24,8 @@ LAND 6. ACRO and the others are refused.
   ``src/modules/commander/failsafe/failsafe.cpp``, added ``cannotBeDeferred``: no COM_FAIL_ACT_T
   delay): 0 Position, 1 Altitude, 2 Stabilized, each of which without valid manual control becomes
   the NAV_RCL_ACT action (``manualControlLossFallbackAction``); 3 Return, 4 Land, 5 Hold (6 Terminate
-  and 7 Disarm are not modelled). PX4's default is 0 (so Return, NAV_RCL_ACT's default, without RC);
-  the simulator's is 5, Hold, the stop the ground station's safety checks assume. (PX4 keeps OFFBOARD
+  and 7 Disarm are not modelled). The default is PX4's, 0 (so Return, NAV_RCL_ACT's default, without
+  RC); the ground station sets 5, Hold, the stop its safety checks assume (gcs.setpoint_timeout). (PX4 keeps OFFBOARD
   as the intended mode and returns to it when setpoints come back; the simulator stays in the
   fallback.) Disarmed, no failsafe acts (``FailsafeBase::getSelectedAction``: ``if (!state.armed)
   action = None``).
