@@ -22,6 +22,7 @@ driven in-process on a server stepped with :meth:`sim.server.SimServer.step_offl
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -356,6 +357,9 @@ def take_off_for_fuzz(gcs: OfflineGCS, autopilot: str) -> None:
         gcs.command(m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
         gcs.run_for(4.0)
     else:
+        # Hold on offboard loss, as the ground station sets it (PX4's default 0 flies home without RC);
+        # PX4 carries an INT32 bytewise in the float
+        gcs.param_set("COM_OBL_RC_ACT", struct.unpack("<f", struct.pack("<i", 5))[0], m2.MAV_PARAM_TYPE_INT32)
         gcs.command(m2.MAV_CMD_DO_SET_MODE, 1, 4, 3)
         gcs.command(m2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         gcs.command(m2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, ap.home_geo[2] + 5.0)
