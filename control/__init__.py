@@ -8,6 +8,7 @@
 - ``graphs``      the shipped formation graphs
 - ``frames``      body/heading-frame rotations the law's outputs need (eq. 21)
 - ``checks``      can a scenario be flown? every assumption checked on a :class:`checks.CheckSpec`
+- ``replan``      fly on after a vehicle is lost: the formation re-planned over the rest, PPC restart
 
 The bottom layer. May import: the standard library, numpy, scipy. Never imports anything else of ours.
 """

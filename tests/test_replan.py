@@ -1,0 +1,250 @@
+"""control.replan: fly on after a vehicle is lost (issue 15), on known frameworks, with numbers."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from control.checks import CheckSpec, check_all
+from control.graphs import henneberg_formation
+from control.replan import NEAR_DEGENERATE, replan, restart_check
+from control.rigidity import edge_lengths, is_infinitesimally_rigid, is_minimally_rigid, rigid_rank
+from scenario import load_scenario
+from scenario.adapt import check_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+D0 = 5 * math.sqrt(6) / 4  # scenario 1: leader (centroid) to follower of the regular tetrahedron of edge 5
+UP = np.array([0.0, 0.0, 20.0])  # the formation hovers 20 m up (positions are mission ENU)
+
+
+@pytest.fixture(scope="module")
+def s1() -> CheckSpec:
+    return check_spec(load_scenario(ROOT / "configs" / "scenario1.yaml"))
+
+
+def framework(base: CheckSpec, p: np.ndarray, edges: np.ndarray | list[tuple[int, int]]) -> CheckSpec:
+    """A formation on the framework (p, edges), d* its edge lengths, flown in an empty sphere world.
+
+    Bounds chosen so every edge of 1.5..7.5 m is admissible (d_low + rho_inf = 1.5, d_up - rho_inf = 7.5),
+    r_c = 8 m, exact positions (sigma 0), no obstacles, the floor 30 m down: only the formation decides the
+    findings.
+    """
+    p = np.asarray(p, dtype=float)
+    p = p - p[0]
+    e = np.asarray(edges, dtype=int).reshape(-1, 2)
+    return replace(base, n=len(p), edges=e, d_star=edge_lengths(p, e), offsets=p, sigma=0.0, d_low=1.0,
+                   rho_inf=0.5, d_up=8.0, r_c=8.0, floor_z=-30.0, obs_centers=np.zeros((0, 3)),
+                   obs_radii=np.zeros(0))
+
+
+@pytest.fixture(scope="module")
+def h9(s1: CheckSpec) -> CheckSpec:
+    """The 9-vertex Henneberg graph of control.graphs (21 = 3 x 9 - 6 edges), leader 0 at the lattice centre."""
+    p, e = henneberg_formation(9)
+    return framework(s1, p, e)
+
+
+def degree(spec: CheckSpec, v: int) -> int:
+    return int(np.sum(spec.edges == v))
+
+
+def test_henneberg_fixture_is_minimally_rigid_and_flyable(h9: CheckSpec) -> None:
+    assert len(h9.edges) == 21 and is_minimally_rigid(h9.offsets, h9.edges)
+    assert [degree(h9, v) for v in range(9)] == [8, 7, 6, 6, 3, 3, 3, 3, 3]
+    assert [f.name for f in check_all(h9) if not f.ok] == []
+
+
+def test_losing_a_degree_3_vertex_keeps_the_graph(h9: CheckSpec) -> None:
+    assert degree(h9, 5) == 3
+    r = replan(h9, [5], h9.offsets + UP, leader=0)
+    assert r.ok and r.outcome == "kept" and r.graph == "kept"
+    assert r.vertices == (0, 1, 2, 3, 4, 6, 7, 8) and r.leader == 0
+    # 21 - 3 = 18 = 3 x 8 - 6 edges, rank 18: minimally and infinitesimally rigid
+    assert (r.induced.edges, r.induced.rank, r.induced.required_rank, r.induced.rank_deficit) == (18, 18, 18, 0)
+    assert r.induced.minimal
+    sp = r.spec
+    assert sp.n == 8 and len(sp.edges) == 18 and is_minimally_rigid(sp.offsets, sp.edges)
+    # the same d* on every surviving edge, under the old vertex numbers
+    old = {tuple(sorted(map(int, e))): d for e, d in zip(h9.edges, h9.d_star, strict=True)}
+    for (a, b), d in zip(sp.edges, sp.d_star, strict=True):
+        assert old[tuple(sorted((r.vertices[a], r.vertices[b])))] == d
+    np.testing.assert_allclose(sp.offsets, h9.offsets[list(r.vertices)] - h9.offsets[0], atol=1e-12)
+    assert r.failed == () and r.reasons == () and len(r.findings) == 19
+
+
+def test_losing_a_high_degree_vertex_is_detected_and_resolved(h9: CheckSpec) -> None:
+    assert degree(h9, 1) == 7
+    r = replan(h9, [1], h9.offsets + UP, leader=0)
+    # 21 - 7 = 14 edges on 8 vertices: rank 14 of 3 x 8 - 6 = 18, four first-order motions
+    assert (r.induced.edges, r.induced.rank, r.induced.required_rank) == (14, 14, 18)
+    assert r.induced.rank_deficit == 4 and not r.induced.rigid
+    assert r.ok and r.outcome == "resolved" and r.graph == "resolved"
+    sp = r.spec
+    assert sp.n == 8 and len(sp.edges) == rigid_rank(8) == 18
+    assert is_minimally_rigid(sp.offsets, sp.edges)
+    desired = h9.offsets[list(r.vertices)] - h9.offsets[0]
+    np.testing.assert_allclose(sp.offsets, desired, atol=1e-12)
+    np.testing.assert_allclose(sp.d_star, edge_lengths(desired, sp.edges), atol=1e-9)
+    # Henneberg type-1 from the leader: 1 edge, a triangle, then 3 per vertex, each one non-degenerate,
+    # and every vertex joined to the leader (a flip then keeps every leader distance)
+    assert [len(s.neighbours) for s in r.steps] == [1, 2, 3, 3, 3, 3, 3]
+    assert min(s.sigma for s in r.steps) >= NEAR_DEGENERATE
+    assert degree(sp, 0) == 7
+    assert np.all((sp.d_star > sp.d_low + sp.rho_inf) & (sp.d_star < sp.d_up - sp.rho_inf))
+    assert r.failed == ()
+    flips = next(f for f in r.findings if f.name == "flip_ambiguity")
+    assert all(a["leader_shift_m"] < 1e-6 for a in flips.values["ambiguities"])
+
+
+def test_collinear_rest_cannot_be_resolved_and_lands(s1: CheckSpec) -> None:
+    # leader 0 and followers 1, 2 on the x axis, 3 and 4 off it: K5 is rigid, the three left are collinear
+    p = np.array([[0, 0, 0], [3, 0, 0], [-3, 0, 0], [0.5, 3, 0.8], [-0.4, 0.9, 3.1]], dtype=float)
+    sp = framework(s1, p, [(i, j) for i in range(5) for j in range(i)])
+    assert is_infinitesimally_rigid(sp.offsets, sp.edges)[0]
+    r = replan(sp, [3, 4], p + UP, leader=0)
+    assert not r.ok and r.outcome == "land" and r.graph == "resolved" and r.spec is None
+    # the triangle 0-1-2 on a line has rank 2 of 3
+    assert (r.induced.edges, r.induced.rank, r.induced.required_rank) == (3, 2, 3)
+    (reason,) = r.reasons
+    assert "not rigid (rank 2 of 3)" in reason and "sigma = 0 < 0.05 (collinear / coplanar)" in reason
+
+
+def test_rigid_rest_that_flips_is_resolved(s1: CheckSpec) -> None:
+    """The paper's 9-edge graph (ERRATA: minimally rigid, but the leader flips through face 1-3-4) left
+    over when vertex 5 is lost: kept as it is it fails flip_ambiguity, so it is re-solved."""
+    c = 3 / math.sqrt(8)  # regular tetrahedron of edge 3 on alternate cube corners, leader at its centroid
+    p = np.array([[0, 0, 0], [c, c, c], [c, -c, -c], [-c, c, -c], [-c, -c, c], [0, 0, 2.6]])
+    paper = [(1, 0), (1, 2), (1, 3), (1, 4), (2, 3), (2, 4), (3, 0), (3, 4), (4, 0)]
+    sp = framework(s1, p, [*paper, (5, 0), (5, 1), (5, 2)])
+    r = replan(sp, [5], p + UP, leader=0)
+    assert r.induced.minimal and r.kept_failed == ("flip_ambiguity",)
+    assert r.ok and r.outcome == "resolved" and r.failed == ()
+    assert len(r.spec.edges) == 9 and degree(r.spec, 0) == 4  # the leader is joined to every vehicle
+    flips = next(f for f in r.findings if f.name == "flip_ambiguity")
+    assert flips.severity in ("pass", "warn")
+    assert all(a["leader_shift_m"] < 1e-6 for a in flips.values["ambiguities"])
+
+
+def test_scenario1_losing_each_vehicle(s1: CheckSpec) -> None:
+    """K5 (tetrahedron of followers, leader at the centroid) loses each vehicle in turn."""
+    pos = s1.offsets + UP
+    out = {v: replan(s1, [v], pos, leader=0) for v in range(5)}
+    for v, r in out.items():
+        print(f"scenario1 loses {v}: {r.outcome} ({r.graph}), leader {r.leader}, max offset "
+              f"{r.max_offset_m:.3f} m; {r.leader_rule}; failed {[f.name for f in r.failed]}")
+    assert {v: (r.outcome, r.leader, len(r.spec.edges)) for v, r in out.items()} == {
+        0: ("land", 1, 6), 1: ("kept", 0, 6), 2: ("kept", 0, 6), 3: ("kept", 0, 6), 4: ("kept", 0, 6)}
+    for v in range(1, 5):
+        # K4 = 6 = 3 x 4 - 6 edges: minimally rigid, d* unchanged, every check passes
+        r = out[v]
+        assert r.ok and r.failed == () and r.induced.minimal and r.spec.n == 4
+        assert r.vertices == tuple(u for u in range(5) if u != v)
+        np.testing.assert_allclose(np.sort(r.spec.d_star), [D0] * 3 + [5.0] * 3, atol=1e-6)
+    # the leader lost: the four followers are a regular tetrahedron of edge 5 m, so whichever leads,
+    # the other three are 5 m away, beyond r_c = 4.6 m (the sphere obstacle avoidance relies on)
+    r = out[0]
+    assert r.outcome == "land" and not r.ok and r.graph == "kept"
+    assert r.max_offset_m == pytest.approx(5.0, abs=1e-6)
+    assert r.reasons[0].startswith("vehicle 2's desired offset from the new leader 1 is 5.000 m >= r_c = 4.6 m")
+    assert "(not inside r_c either)" in r.reasons[0]
+    assert [f.name for f in r.failed] == ["leader_enclosure"]
+    # the new leader: every follower is D0 = 3.062 m from the lost leader's last position, a tie: lowest index
+    assert r.leader == 1 and "follower 1 is closest to the lost leader's last known position" in r.leader_rule
+    assert "3.062 m" in r.leader_rule
+
+
+def test_leader_rule_unknown_position_ties_go_to_the_lowest_index(s1: CheckSpec) -> None:
+    # every follower is D0 = 3.062 m from the centroid of the followers' desired offsets too
+    pos = s1.offsets + UP
+    pos[0] = np.nan
+    r = replan(s1, [0], pos, leader=0)
+    assert r.leader == 1 and "centroid of the remaining vehicles' desired offsets" in r.leader_rule
+    assert "3.062 m" in r.leader_rule
+
+
+def test_leader_loss_successors_then_closest_follower(h9: CheckSpec) -> None:
+    pos = h9.offsets + UP
+    # the successor list is honoured: 5 is lost too, so the next one, 3, leads
+    r = replan(h9, [0, 5], pos, leader=0, successors=[5, 3, 2])
+    assert r.leader == 3 and r.vertices == (3, 1, 2, 4, 6, 7, 8) and r.ok, r.reasons
+    assert "first remaining successor 3" in r.leader_rule
+    np.testing.assert_allclose(r.spec.offsets[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(r.spec.offsets, h9.offsets[list(r.vertices)] - h9.offsets[3], atol=1e-12)
+    # no successor: the follower closest to where the leader was last seen. Vehicle 7 is pushed to 1.0 m
+    # from it; the nearest otherwise would be 2 at 2.522 m
+    assert np.linalg.norm(h9.offsets[2]) == pytest.approx(2.522, abs=1e-3)
+    pos7 = pos.copy()
+    pos7[7] = pos[0] + h9.offsets[7] / np.linalg.norm(h9.offsets[7])
+    r = replan(h9, [0], pos7, leader=0)
+    assert r.leader == 7 and "follower 7 is closest" in r.leader_rule and "1.000 m" in r.leader_rule
+    r = replan(h9, [0], pos, leader=0)
+    assert r.leader == 2 and "2.522 m" in r.leader_rule
+    # the lost leader's position unknown: closest to the centroid of the remaining desired offsets
+    pos[0] = np.nan
+    rest = h9.offsets[1:]
+    d = np.linalg.norm(rest - rest.mean(axis=0), axis=1)
+    r = replan(h9, [0], pos, leader=0)
+    assert r.leader == 1 + int(np.argmin(d)) == 2 and f"{d.min():.3f} m" in r.leader_rule
+    assert r.ok, r.reasons
+
+
+def test_repeated_losses_down_to_two_then_one(h9: CheckSpec) -> None:
+    spec, pos, names = h9, h9.offsets + UP, list(range(9))  # names: the original vehicle of each vertex
+    path = []
+    for gone in [(1, 4), (8,), (2, 6), (3,), (5,)]:
+        r = replan(spec, [names.index(g) for g in gone], pos, leader=0)
+        assert r.ok, r.reasons
+        names, pos, spec = [names[v] for v in r.vertices], r.take(pos), r.spec
+        assert is_minimally_rigid(spec.offsets, spec.edges)
+        path.append((r.outcome, spec.n, len(spec.edges)))
+    # 8 had 4 edges in the first re-solved graph (7 was joined to it): its loss leaves rank 11 of 12
+    assert path == [("resolved", 7, 15), ("resolved", 6, 12), ("kept", 4, 6), ("kept", 3, 3), ("kept", 2, 1)]
+    assert names == [0, 7] and spec.edges.tolist() == [[1, 0]]
+    assert spec.d_star[0] == pytest.approx(np.linalg.norm(h9.offsets[7]), abs=1e-12)
+    r = replan(spec, [1], pos, leader=0)
+    assert r.outcome == "land" and not r.ok and r.spec is None and r.leader == 0
+    assert r.reasons == ("1 vehicle(s) left: no formation to fly",)
+    r = replan(spec, [0, 1], pos, leader=0)
+    assert r.outcome == "land" and r.leader is None and r.reasons == ("0 vehicle(s) left: no formation to fly",)
+
+
+def test_bad_input_is_refused(h9: CheckSpec) -> None:
+    pos = h9.offsets + UP
+    with pytest.raises(ValueError, match="lost names vertices"):
+        replan(h9, [9], pos, leader=0)
+    with pytest.raises(ValueError, match="shape"):
+        replan(h9, [1], pos[:8], leader=0)
+    pos[3] = np.nan
+    with pytest.raises(ValueError, match=r"remaining vehicles \[3\] have no finite position"):
+        replan(h9, [1], pos, leader=0)
+
+
+def test_restart_bounds_at_new_t0(s1: CheckSpec) -> None:
+    r = replan(s1, [4], s1.offsets + UP, leader=0)
+    assert r.outcome == "kept"
+    sp, pos = r.spec, r.take(s1.offsets + UP)
+    # at the desired shape: e = 0, the tightest is rho_low(0) = d* - d_low = 3.062 - 1.6 on a leader edge
+    # (rho_up(0) = d_up - d* is 6.5 - 5 = 1.5 on the follower edges)
+    rc = restart_check(sp, pos, margin_m=0.05)
+    assert rc.ok and rc.worst_pair == (1, 0) and rc.worst_side == "low"
+    assert rc.worst_margin_m == pytest.approx(D0 - 1.6, abs=1e-6)
+    # current errors of up to 0.3 m: still inside with margin
+    noisy = pos + np.random.default_rng(0).uniform(-0.15, 0.15, pos.shape)
+    rc = restart_check(sp, noisy, margin_m=0.05)
+    assert rc.ok and np.max(np.abs(rc.error_m)) < 0.6 and rc.worst_margin_m > 0.05
+    # vehicle 2 pulled in to d_low + 0.01 = 1.61 m from the leader: inside, but by 0.01 < 0.05
+    near = pos.copy()
+    near[2] = pos[0] + 1.61 * (pos[2] - pos[0]) / np.linalg.norm(pos[2] - pos[0])
+    rc = restart_check(sp, near, margin_m=0.05)
+    k = rc.worst_edge
+    assert not rc.ok and rc.worst_pair == (2, 0) and tuple(sp.edges[k]) == (2, 0) and rc.worst_side == "low"
+    assert rc.worst_margin_m == pytest.approx(0.01, abs=1e-9)
+    assert rc.error_m[k] == pytest.approx(1.61 - D0, abs=1e-6)
+    assert "worst edge (2,0): distance 1.610 m" in rc.detail
+    assert restart_check(sp, near, margin_m=0.005).ok
+    with pytest.raises(ValueError, match="finite"):
+        restart_check(sp, np.full((4, 3), np.nan), margin_m=0.05)
