@@ -248,3 +248,38 @@ def test_restart_bounds_at_new_t0(s1: CheckSpec) -> None:
     assert restart_check(sp, near, margin_m=0.005).ok
     with pytest.raises(ValueError, match="finite"):
         restart_check(sp, np.full((4, 3), np.nan), margin_m=0.05)
+
+
+def test_replanned_spec_plugs_into_the_law() -> None:
+    """The new numbering is what control.law flies: leader at vertex 0, edges i, j, d* of the new spec.
+
+    Scenario 1 loses vehicle 2; the rest (K4) start up to 0.1 m per axis off their desired positions
+    (max |e| 0.063 m) and fly the law (single integrators, 20 Hz, 30 s): the errors shrink (to < 1 mm)
+    and never leave the bounds (max bound ratio 0.07)."""
+    from control.law import FormationController
+    from scenario.adapt import control_spec
+
+    sc = load_scenario(ROOT / "configs" / "scenario1.yaml")
+    s1 = check_spec(sc)
+    start = s1.offsets + np.asarray(sc.navigation.start_m)
+    r = replan(s1, [2], start, leader=0)
+    assert r.outcome == "kept" and r.vertices == (0, 1, 3, 4)
+    base = control_spec(sc)
+    cs = replace(base, n=r.spec.n, edge_i=r.spec.edges[:, 0].copy(), edge_j=r.spec.edges[:, 1].copy(),
+                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0)
+    p = r.take(start) + np.random.default_rng(3).uniform(-0.1, 0.1, (4, 3))
+    rc = restart_check(r.spec, p, margin_m=0.05)
+    assert rc.ok
+    ctl = FormationController(cs)
+    ctl.engage(0.0)
+    first = worst = None
+    for k in range(600):
+        out = ctl.step(k * 0.05, p, None, 0.05)
+        first = np.max(np.abs(out.error_m)) if first is None else first
+        worst = max(worst or 0.0, out.max_bound_ratio)
+        assert out.violations == 0
+        p = p + 0.05 * out.velocity_enu
+    last = float(np.max(np.abs(out.error_m)))
+    print(f"max |e| {first:.3f} -> {last:.3f} m after 30 s, max bound ratio {worst:.3f}")
+    assert first > 0.03 and last < 0.1 * first and worst < 0.5
+    assert np.linalg.norm(p[0] - start[0]) > 5.0  # the leader flew towards waypoint 1
