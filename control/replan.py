@@ -11,8 +11,8 @@ answer is ``"land"``, with reasons. A graph that fails any check is never offere
 at a new t = 0 contains every current edge error of the new graph with a margin.
 
 Everything is computed on the *desired* realization (:func:`control.checks.desired_realization`:
-the configured offsets, re-centred on the new leader), so the new distances d* are those of one
-realization by construction (no least-squares fit, no new shape).
+the configured offsets when they realize d*, else the best least-squares realization), re-centred on
+the new leader, so the new distances d* are those of one realization by construction (no new shape).
 
 Not here: the clock. The caller decides when the re-planned formation starts; see
 :func:`restart_check`.
