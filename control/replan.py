@@ -4,15 +4,20 @@
 vertices and the current positions, and returns a :class:`Replan`: the remaining vertices (their
 original indices, new leader first), the new leader, the new graph and its ``CheckSpec``, and the
 findings of :func:`control.checks.check_all` on it. Either the formation flies on (``"kept"``: the
-surviving edges are still rigid; ``"resolved"``: a new minimally rigid graph over the rest) or the
-answer is ``"land"``, with reasons. A graph that fails any check is never offered as flyable.
+surviving edges are still rigid; ``"resolved"``: a new minimally rigid graph over the rest;
+``"reshaped"``: the desired shape of the rest could not fly, so their desired offsets were re-solved,
+see :class:`Reshape`) or the answer is ``"land"``, with reasons. A graph that fails any check is
+never offered as flyable.
 
 :func:`restart_check` then says whether restarting the prescribed-performance bounds (eq. 16-17)
 at a new t = 0 contains every current edge error of the new graph with a margin.
 
-Everything is computed on the *desired* realization (:func:`control.checks.desired_realization`:
+Everything is first computed on the *desired* realization (:func:`control.checks.desired_realization`:
 the configured offsets when they realize d*, else the best least-squares realization), re-centred on
-the new leader, so the new distances d* are those of one realization by construction (no new shape).
+the new leader, so the new distances d* are those of one realization by construction. Only when that
+shape fails checks that depend on the shape alone (the r_c enclosure, the distance limits of eq.
+16-17, the blind-flight spacing; :data:`SHAPE_CHECKS`) is a new shape solved for: the largest uniform
+scale about the new leader that fits, else the least-displacement offsets (scipy SLSQP).
 
 Not here: the clock. The caller decides when the re-planned formation starts; see
 :func:`restart_check`.
@@ -27,8 +32,10 @@ from itertools import combinations
 from typing import Literal
 
 import numpy as np
+from scipy.optimize import minimize
 
-from control.checks import CheckSpec, Finding, check_all, desired_realization, rho_up0
+from control.checks import CheckSpec, Finding, check_all, desired_realization, physical_findings, rho_up0
+from control.ppc import distance_uncertainty
 from control.rigidity import REALIZABLE_TOL_M, edge_lengths, rigid_rank, rigidity_rank
 
 #: A re-solved vertex is joined to neighbours whose unit vectors towards it have a smallest singular
@@ -41,7 +48,21 @@ NEIGHBOUR_CANDIDATES = 8
 #: Distances within this of each other are a tie in the leader rule (metres).
 TIE_M = 1e-9
 
-Outcome = Literal["kept", "resolved", "land"]
+#: Default admissibility margin of a re-solved shape (metres): every desired pair distance inside
+#: (d_low + rho_inf, d_up - rho_inf) and above the blind-flight spacing by at least this.
+LIMIT_MARGIN_M = 0.05
+#: A re-solved shape may break its limits by at most this (metres; the margins above absorb it).
+RESHAPE_TOL_M = 1e-6
+#: The checks whose outcome depends on the desired shape alone and that the reshape constraints
+#: encode (reach <= r_c - margin; every pair distance in [L, H], see :class:`Reshape`). Only when every
+#: failing check is one of these is a new shape tried: the others either fail whatever the shape
+#: (contact distance, detection, the workspace with r_c, navigation) or are the graph's to answer
+#: (rigidity, flips). position_uncertainty is here for its eq. 16-17 part, which on the flown bounds
+#: (d_low + u, d_up - u, rho_inf - u) is the same inequality as on the scenario's.
+SHAPE_CHECKS = frozenset({"leader_enclosure", "distance_limits", "eq16_lower_bound", "eq17_upper_bound",
+                          "position_uncertainty", "blind_flight_gcs_lost", "blind_flight_vehicle_lost"})
+
+Outcome = Literal["kept", "resolved", "reshaped", "land"]
 
 
 @dataclass(frozen=True)
@@ -78,24 +99,64 @@ class HennebergStep:
 
 
 @dataclass(frozen=True)
+class Reshape:
+    """How the desired offsets of the remaining vehicles were re-solved (new numbering, new leader at 0).
+
+    The limits (metres), met by every re-solved shape:
+
+    - every follower within ``reach_limit_m`` R = r_c - enclosure margin of the new leader (default
+      margin rho_inf + vehicles.radius_m: the scenario's own rule for r_c, the sphere holds a vehicle's
+      body even at the steady-state bound rho_inf of its leader edge);
+    - every pair distance, the leader's included, in ``distance_limits_m`` [L, H] with
+      L = max(d_low + rho_inf, rho_inf + d_c + u + D) + margin and H = d_up - rho_inf - margin: eq. 16
+      decreases and its steady state stays outside d_low, the corrected eq. 17 decreases, and the
+      blind-flight spacing S = d* - rho_inf - d_c - u covers the larger drift D of
+      ``blind_flight_gcs_lost`` / ``blind_flight_vehicle_lost`` (d_c = 2 radius, u = 3 sqrt(2) sigma).
+      Every pair, not only the edges: any pair may then become an edge of the re-solved graph.
+
+    ``"scale"``: offsets s q about the new leader (every distance times s), s the admissible scale
+    closest to 1 (the largest s < 1 when shrinking). ``"optimise"``: no single s meets the limits
+    (``scale_range`` empty), so the follower offsets minimising sum |x_k - q_k|^2 subject to them (SLSQP
+    from the old offsets; a local optimum).
+    """
+
+    method: Literal["scale", "optimise"]
+    trigger: tuple[str, ...]  # why the desired shape could not fly (failing checks; "re-solve stuck")
+    reach_limit_m: float  # R
+    distance_limits_m: tuple[float, float]  # (L, H)
+    scale_range: tuple[float, float]  # uniform scales meeting the limits; empty (lo > hi) for "optimise"
+    scale: float | None  # the uniform scale used (None for "optimise")
+    offsets_before: np.ndarray  # (m, 3) the desired offsets re-centred on the new leader
+    offsets: np.ndarray  # (m, 3) the re-solved desired offsets (row 0 the new leader, zeros)
+    offset_change_m: np.ndarray  # (m,) |new - old| per vertex
+    max_offset_change_m: float
+    moved_most: int  # original index of the vehicle whose desired offset changed most
+    max_offset_m: float  # farthest follower from the new leader on the new shape
+    detail: str
+
+
+@dataclass(frozen=True)
 class Replan:
     """What to fly after a loss. ``vertices[k]`` is the original index of new vertex k (leader first)."""
 
-    outcome: Outcome  # "kept" / "resolved": fly on with ``spec``; "land": no formation, see ``reasons``
+    outcome: Outcome  # "kept" / "resolved" / "reshaped": fly on with ``spec``; "land": see ``reasons``
     lost: tuple[int, ...]  # original indices, sorted
     remaining: tuple[int, ...]  # original indices, sorted
     vertices: tuple[int, ...]  # original indices in the new numbering: the new leader first, then ascending
     leader: int | None  # original index of the new leader (None when nothing remains)
     leader_rule: str  # how it was chosen, with the numbers
     graph: Literal["kept", "resolved"] | None  # how the new graph was obtained (None: no graph)
-    induced: InducedRigidity | None  # the surviving edges' rigidity (None with fewer than 2 remaining)
+    induced: InducedRigidity | None  # the surviving edges' rigidity on the shape flown (None: < 2 remaining)
     spec: CheckSpec | None  # the new formation (None when no graph could be built)
     findings: tuple[Finding, ...]  # check_all(spec); empty without a spec
     reasons: tuple[str, ...]  # why "land" (empty otherwise)
-    max_offset_m: float  # farthest remaining vehicle from the new leader in the desired realization
+    max_offset_m: float  # farthest remaining vehicle from the new leader in the desired realization (before reshaping)
     farthest: int | None  # its original index
     steps: tuple[HennebergStep, ...] = field(default=())  # the re-solved graph's construction
     kept_failed: tuple[str, ...] = field(default=())  # checks the rigid surviving edges failed (then re-solved)
+    reshape: Reshape | None = None  # the re-solved shape ("reshaped", or "land" when it still failed a check)
+    leader_alternative: int | None = None  # holds every other within r_c when the rule's leader does not
+    leader_note: str = ""  # about that alternative (the rule is not overridden); "" when there is nothing to say
 
     @property
     def ok(self) -> bool:
@@ -184,13 +245,225 @@ def _henneberg(p: np.ndarray, lo: float, hi: float) -> tuple[list[tuple[int, int
     return edges, steps, ""
 
 
+@dataclass
+class _Attempt:
+    """One graph choice on one shape q (new numbering): what :func:`replan` would answer with it."""
+
+    outcome: Literal["kept", "resolved", "land"]
+    graph: Literal["kept", "resolved"]
+    induced: InducedRigidity
+    spec: CheckSpec | None
+    findings: tuple[Finding, ...]
+    reasons: list[str]
+    steps: list[HennebergStep]
+    kept_failed: tuple[str, ...]
+    stuck: bool  # the Henneberg re-solve found no graph
+
+
+def _attempt(spec: CheckSpec, q: np.ndarray, induced_edges: np.ndarray, kept_d_star: np.ndarray,
+             vertices: Sequence[int]) -> _Attempt:
+    """Kept edges if rigid on q and passing every check, else a Henneberg graph on q; check_all decides."""
+    m = len(q)
+    reach = np.linalg.norm(q, axis=1)
+    far = int(np.argmax(reach))
+    rank, s_min = rigidity_rank(q, induced_edges)
+    induced = InducedRigidity(edges=len(induced_edges), rank=rank, required_rank=rigid_rank(m), sigma_min=s_min)
+    lo, hi = spec.d_low + spec.rho_inf, spec.d_up - spec.rho_inf
+    reasons: list[str] = []
+    if reach[far] >= spec.r_c:
+        worst_reach = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1).max(axis=1)
+        c = int(np.argmin(worst_reach))
+        hint = (f"; vehicle {vertices[c]} as leader would hold every vehicle within {worst_reach[c]:.3f} m"
+                + ("" if worst_reach[c] < spec.r_c else " (not inside r_c either)"))
+        reasons.append(f"vehicle {vertices[far]}'s desired offset from the new leader {vertices[0]} is "
+                       f"{reach[far]:.3f} m >= r_c = {spec.r_c:g} m (formation.enclosing_radius_m){hint}")
+    kept_failed: tuple[str, ...] = ()
+    if induced.rigid:
+        kept_spec = replace(spec, n=m, edges=induced_edges, d_star=kept_d_star, offsets=q)
+        kept_findings = tuple(check_all(kept_spec))
+        failing = [f"FAIL {f.name}: {f.detail}" for f in kept_findings if not f.ok]
+        if reasons or not failing:  # flyable, or the enclosure fails (no other graph changes that)
+            return _Attempt("land" if reasons or failing else "kept", "kept", induced, kept_spec, kept_findings,
+                            reasons + failing, [], (), False)
+        # rigid but failing a check (a flip that moves the leader, say): a re-solved graph may pass
+        kept_failed = tuple(f.name for f in kept_findings if not f.ok)
+        new_edges, steps, stuck = _henneberg(q, lo, hi)
+        if stuck:
+            return _Attempt("land", "kept", induced, kept_spec, kept_findings,
+                            failing + [f"re-solving instead is stuck: {stuck}"], steps, (), True)
+    else:
+        new_edges, steps, stuck = _henneberg(q, lo, hi)
+        if stuck:
+            return _Attempt("land", "resolved", induced, None, (),
+                            [f"the surviving {induced.edges} edge(s) are not rigid (rank {induced.rank} of "
+                             f"{induced.required_rank}) and no minimally rigid graph can be built over the "
+                             f"{m} remaining vehicles with edges in ({lo:.3f}, {hi:.3f}) m "
+                             f"(d_low + rho_inf, d_up - rho_inf): {stuck}", *reasons], steps, (), True)
+    edges = np.array(new_edges, dtype=int).reshape(-1, 2)
+    new_spec = replace(spec, n=m, edges=edges, d_star=edge_lengths(q, edges), offsets=q)  # the shape's distances
+    findings = tuple(check_all(new_spec))
+    reasons += [f"FAIL {f.name}: {f.detail}" for f in findings if not f.ok]
+    if reasons and kept_failed:
+        reasons.insert(0, f"the surviving edges are rigid but fail {', '.join(kept_failed)}; the re-solved graph "
+                          f"fails too")
+    return _Attempt("land" if reasons else "resolved", "resolved", induced, new_spec, findings, reasons, steps,
+                    kept_failed, False)
+
+
+def _shape_trigger(att: _Attempt, q: np.ndarray, spec: CheckSpec) -> tuple[tuple[str, ...], str]:
+    """(why a new shape is worth trying, or (); else why not, or "" when no shape check failed at all)."""
+    failing = [f.name for f in att.findings if not f.ok]
+    shape = [f for f in failing if f in SHAPE_CHECKS]
+    other = [f for f in failing if f not in SHAPE_CHECKS]
+    dist = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1)[np.triu_indices(len(q), 1)]
+    lo, hi = spec.d_low + spec.rho_inf, spec.d_up - spec.rho_inf
+    far = bool(np.linalg.norm(q, axis=1).max() >= spec.r_c)
+    inadmissible = bool(np.any((dist <= lo) | (dist >= hi)))
+    if att.stuck:  # a shape with admissible pair distances may let the re-solve through; collinear ones do not
+        shape_bad = far or inadmissible
+        if far and "leader_enclosure" not in shape:
+            shape.append("leader_enclosure")
+        if inadmissible:
+            shape.append("re-solve stuck on inadmissible pair distances")
+    else:
+        shape_bad = bool(shape)
+    if not shape_bad:
+        return (), ""
+    if other:
+        return (), (f"no new shape tried: {', '.join(other)} fail(s), which the reshape limits do not address "
+                    f"(besides {', '.join(shape)})")
+    return tuple(shape), ""
+
+
+def _limits(spec: CheckSpec, enclosure_margin_m: float, limit_margin_m: float) -> tuple[float, float, float, str]:
+    """(R, L, H, how) of :class:`Reshape`."""
+    drift = {f.name: float(f.values["drift_m"]) for f in physical_findings(spec)
+             if f.name in ("blind_flight_gcs_lost", "blind_flight_vehicle_lost")}
+    worst = max(drift, key=lambda k: drift[k])
+    d_c, u = 2.0 * float(spec.radius), distance_uncertainty(spec.sigma)
+    eq16, spacing = spec.d_low + spec.rho_inf, spec.rho_inf + d_c + u + drift[worst]
+    r = spec.r_c - enclosure_margin_m
+    lo = max(eq16, spacing) + limit_margin_m
+    hi = spec.d_up - spec.rho_inf - limit_margin_m
+    how = (f"R = r_c - {enclosure_margin_m:.3f} = {r:.3f} m; L = max(d_low + rho_inf = {eq16:.3f}, rho_inf + d_c + u "
+           f"+ D = {spec.rho_inf:g} + {d_c:g} + {u:.3f} + {drift[worst]:.3f} ({worst}) = {spacing:.3f}) + "
+           f"{limit_margin_m:g} = {lo:.3f} m; H = d_up - rho_inf - {limit_margin_m:g} = {hi:.3f} m")
+    return r, lo, hi, how
+
+
+def _violation(x: np.ndarray, r: float, lo: float, hi: float) -> tuple[float, str]:
+    """Largest breach (metres) of the reshape limits by the shape x (m, 3) with x[0] the leader, and where."""
+    m = len(x)
+    i, j = np.triu_indices(m, 1)
+    d = np.linalg.norm(x[i] - x[j], axis=1)
+    reach = np.linalg.norm(x[1:], axis=1)
+    cands = [(float(reach.max() - r), f"vertex {int(np.argmax(reach)) + 1} {reach.max():.3f} m from the leader > R")]
+    k_lo, k_hi = int(np.argmin(d)), int(np.argmax(d))
+    cands.append((float(lo - d[k_lo]), f"pair ({i[k_lo]},{j[k_lo]}) {d[k_lo]:.3f} m < L"))
+    cands.append((float(d[k_hi] - hi), f"pair ({i[k_hi]},{j[k_hi]}) {d[k_hi]:.3f} m > H"))
+    return max(cands)
+
+
+def _optimise(q: np.ndarray, r: float, lo: float, hi: float) -> tuple[np.ndarray, str]:
+    """Follower offsets nearest q (sum of squared displacements) inside the limits; SLSQP from q itself."""
+    m = len(q)
+    x0 = q[1:].ravel()
+    i, j = np.triu_indices(m, 1)
+    # the solver aims a hair inside the limits, so the result meets them despite its own tolerance
+    r2, lo2, hi2 = (r - RESHAPE_TOL_M) ** 2, (lo + RESHAPE_TOL_M) ** 2, (hi - RESHAPE_TOL_M) ** 2
+
+    def full(x: np.ndarray) -> np.ndarray:
+        return np.vstack([np.zeros((1, 3)), x.reshape(m - 1, 3)])
+
+    def cost(x: np.ndarray) -> tuple[float, np.ndarray]:
+        dx = x - x0
+        return float(dx @ dx), 2.0 * dx
+
+    def cons(x: np.ndarray) -> np.ndarray:
+        p = full(x)
+        dd = np.sum((p[i] - p[j]) ** 2, axis=1)
+        return np.concatenate([r2 - np.sum(p[1:] ** 2, axis=1), dd - lo2, hi2 - dd])
+
+    def cons_jac(x: np.ndarray) -> np.ndarray:
+        p = full(x)
+        reach = np.zeros((m - 1, m, 3))
+        reach[np.arange(m - 1), np.arange(1, m)] = -2.0 * p[1:]
+        pair = np.zeros((len(i), m, 3))
+        g = 2.0 * (p[i] - p[j])
+        pair[np.arange(len(i)), i] = g
+        pair[np.arange(len(i)), j] = -g
+        jac = np.concatenate([reach, pair, -pair])[:, 1:, :]  # the leader is fixed at the origin
+        return jac.reshape(len(jac), 3 * (m - 1))
+
+    res = minimize(cost, x0, jac=True, method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                   options={"maxiter": 500, "ftol": 1e-10})
+    return full(np.asarray(res.x, dtype=float)), f"SLSQP: {res.message} after {res.nit} iterations"
+
+
+def _reshape(q: np.ndarray, r: float, lo: float, hi: float
+             ) -> tuple[np.ndarray | None, Literal["scale", "optimise"], float | None, tuple[float, float], str]:
+    """(new offsets or None, method, scale, admissible scale range, what was done or why nothing fits)."""
+    m = len(q)
+    if lo > r:
+        return None, "scale", None, (math.inf, -math.inf), (
+            f"every follower must be at least L = {lo:.3f} m from the new leader and at most R = {r:.3f} m from "
+            f"it: L > R, no follower fits")
+    if lo > hi:
+        return None, "scale", None, (math.inf, -math.inf), (
+            f"the pair distances must be at least L = {lo:.3f} m and at most H = {hi:.3f} m: L > H")
+    i, j = np.triu_indices(m, 1)
+    d = np.linalg.norm(q[i] - q[j], axis=1)
+    reach = float(np.linalg.norm(q[1:], axis=1).max())
+    s_lo = lo / float(d.min()) if d.min() > 0 else math.inf
+    s_hi = min(r / reach, hi / float(d.max())) if reach > 0 else -math.inf
+    span = (s_lo, s_hi)
+    if s_lo <= s_hi:
+        s = min(max(1.0, s_lo), s_hi)
+        if s == 1.0:
+            return None, "scale", None, span, "the desired shape already meets the limits: reshaping cannot help"
+        return s * q, "scale", s, span, (f"uniform scale s = {s:.4f} of the offsets about the new leader "
+                                        f"(admissible s in [{s_lo:.4f}, {s_hi:.4f}], the one closest to 1)")
+    x, how = _optimise(q, r, lo, hi)
+    breach, where = _violation(x, r, lo, hi)
+    if breach > RESHAPE_TOL_M:
+        return None, "optimise", None, span, (
+            f"no uniform scale fits (s >= {s_lo:.4f} for L, s <= {s_hi:.4f} for R and H) and the least-displacement "
+            f"optimisation ({how}) still breaks a limit by {breach:.3f} m: {where}")
+    return x, "optimise", None, span, (
+        f"no uniform scale fits (s >= {s_lo:.4f} for L, s <= {s_hi:.4f} for R and H): least-displacement offsets "
+        f"({how})")
+
+
+def _leader_note(vertices: Sequence[int], q: np.ndarray, spec: CheckSpec) -> tuple[int | None, str]:
+    """Whether a remaining vehicle other than the rule's leader would hold every other within r_c."""
+    dist = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1)
+    worst = dist.max(axis=1)
+    if worst[0] < spec.r_c:
+        return None, ""
+    c = int(np.argmin(worst))  # ties: the lowest new index, i.e. the lowest original index after the leader
+    iu = np.triu_indices(len(q), 1)
+    lo, hi = spec.d_low + spec.rho_inf, spec.d_up - spec.rho_inf
+    pairs = ("" if np.all((dist[iu] > lo) & (dist[iu] < hi)) else
+             f"; but some pair distance is outside ({lo:.3f}, {hi:.3f}) m whoever leads")
+    if worst[c] < spec.r_c:
+        return vertices[c], (f"the rule's leader {vertices[0]} has a vehicle {worst[0]:.3f} m away (>= r_c = "
+                             f"{spec.r_c:g} m); vehicle {vertices[c]} as leader would hold every other within "
+                             f"{worst[c]:.3f} m < r_c, so the enclosure would need no reshaping with it{pairs}. "
+                             f"The rule is kept (pass {vertices[c]} as a successor to choose it)")
+    return None, (f"no remaining vehicle holds every other within r_c = {spec.r_c:g} m (the most central, "
+                  f"{vertices[c]}, has one {worst[c]:.3f} m away): whoever leads, the shape must change{pairs}")
+
+
 def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, leader: int,
-           successors: Sequence[int] = ()) -> Replan:
+           successors: Sequence[int] = (), enclosure_margin_m: float | None = None,
+           limit_margin_m: float = LIMIT_MARGIN_M) -> Replan:
     """Re-plan the formation of ``spec`` over the vehicles that remain after ``lost``.
 
     ``lost``, ``leader`` and ``successors`` are indices of the current formation (0..n-1);
     ``positions_enu`` (n, 3) the current positions (rows of lost vehicles may be NaN, the others
-    must be finite). Bad input raises ValueError.
+    must be finite). ``enclosure_margin_m`` (None: rho_inf + vehicles.radius_m) and ``limit_margin_m``
+    are the margins of a re-solved shape (:class:`Reshape`). Bad input raises ValueError.
 
     The new leader:
 
@@ -200,6 +473,9 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
       ``positions_enu[leader]``; if that row is not finite, the remaining follower whose desired
       position is closest to the centroid of the remaining vehicles' desired positions (the most
       central one: the smallest enclosing sphere about it). Ties (within 1e-9 m): lowest index.
+      This rule is kept even when another vehicle would hold every other within r_c and the rule's
+      would not: ``leader_alternative`` and ``leader_note`` then say so (a caller may pass it as a
+      successor). Near the lost leader is where the formation's centre was; the note is advice.
 
     The new numbering puts the new leader first (vertex 0: what :mod:`control.checks` and the
     default ``ControlSpec.leader = 0`` of :mod:`control.law` expect), then the other remaining
@@ -221,18 +497,25 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
       d_low + rho_inf < d* < d_up - rho_inf (eq. 16-17 decrease and stay outside d_low, ERRATA).
       The new leader is joined to every vehicle whenever that is admissible and non-degenerate, so
       no flip can change a leader-to-vehicle distance.
+    - ``"reshaped"``: the desired shape could not fly for shape reasons only (every failing check in
+      :data:`SHAPE_CHECKS`, or the re-solve stuck with a pair distance outside the admissible range),
+      so the desired offsets are re-solved (:class:`Reshape`: the uniform scale about the new leader
+      closest to 1 that meets the limits, else the least-displacement offsets), and the graph is chosen
+      again on the new shape as above (kept edges with the new shape's d*, else Henneberg), then
+      ``check_all`` judges it. ``graph`` says which graph; ``reshape`` holds the new offsets, the scale
+      and the largest offset change. The vehicles must then fly to the new shape: :func:`restart_check`
+      says whether the restarted bounds contain their current errors.
 
     ``"land"`` (``ok`` False, ``reasons`` say why): fewer than 2 vehicles remain; the current desired
-    distances are not realizable; the re-solve is stuck (no admissible, non-degenerate neighbours);
-    a remaining vehicle's desired offset from the new leader is not inside r_c (the enclosing sphere
-    of eq. 8 that obstacle avoidance relies on; the reason also names the most central vehicle and
-    whether it would fit as leader: the rule above is not overridden, a caller may pass it as a
-    successor); or any finding of ``check_all`` on the new spec fails. Workspace, navigation and
-    safety fields of the spec are unchanged (``dataclasses.replace``).
+    distances are not realizable; the re-solve is stuck (no admissible, non-degenerate neighbours) on a
+    shape whose pair distances are all admissible; a check fails that no shape fixes (contact distance,
+    detection, the workspace with r_c, ...); no admissible shape exists (the reason gives the limits
+    and why, e.g. L > R); or the re-solved shape still fails a check. Workspace, navigation and safety
+    fields of the spec are unchanged (``dataclasses.replace``).
 
     The findings judge the desired realization (``initial_bounds`` on the new offsets is trivially
     met): whether the vehicles, where they are now, may restart the bounds is :func:`restart_check`.
-    Cost: one or two ``check_all`` calls (about 0.5 s each for 4-9 vehicles).
+    Cost: one to four ``check_all`` calls (about 0.5 s each for 4-9 vehicles).
     """
     n = int(spec.n)
     p_now = np.asarray(positions_enu, dtype=float)
@@ -244,27 +527,32 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
         bad = [v for v in idx if not 0 <= v < n]
         if bad:
             raise ValueError(f"{name} names vertices {bad} outside 0..{n - 1}")
+    enc_margin = float(spec.rho_inf + spec.radius) if enclosure_margin_m is None else float(enclosure_margin_m)
+    for name, value in [("enclosure_margin_m", enc_margin), ("limit_margin_m", float(limit_margin_m))]:
+        if not math.isfinite(value) or value < 0:
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
     remaining = [v for v in range(n) if v not in lost_set]
     unknown = [v for v in remaining if not np.all(np.isfinite(p_now[v]))]
     if unknown:
         raise ValueError(f"remaining vehicles {unknown} have no finite position (declare them lost)")
 
-    # filled in as the re-plan goes; result() builds the answer from what is known when it stops
     vertices: list[int] = list(remaining)
     new_leader: int | None = remaining[0] if len(remaining) == 1 else None
     rule = ""
-    graph: Literal["kept", "resolved"] | None = None
-    induced: InducedRigidity | None = None
     max_offset, farthest = 0.0, None
-    steps: list[HennebergStep] = []
-    kept_failed: tuple[str, ...] = ()
+    alternative: int | None = None
+    note = ""
 
-    def result(outcome: Outcome, reasons: list[str], new_spec: CheckSpec | None = None,
-               findings: tuple[Finding, ...] = ()) -> Replan:
+    def result(outcome: Outcome, reasons: list[str], att: _Attempt | None = None,
+               reshape: Reshape | None = None) -> Replan:
         return Replan(outcome=outcome, lost=tuple(sorted(lost_set)), remaining=tuple(remaining),
-                      vertices=tuple(vertices), leader=new_leader, leader_rule=rule, graph=graph,
-                      induced=induced, spec=new_spec, findings=findings, reasons=tuple(reasons),
-                      max_offset_m=max_offset, farthest=farthest, steps=tuple(steps), kept_failed=kept_failed)
+                      vertices=tuple(vertices), leader=new_leader, leader_rule=rule,
+                      graph=None if att is None else att.graph, induced=None if att is None else att.induced,
+                      spec=None if att is None else att.spec, findings=() if att is None else att.findings,
+                      reasons=tuple(reasons), max_offset_m=max_offset, farthest=farthest,
+                      steps=() if att is None else tuple(att.steps),
+                      kept_failed=() if att is None else att.kept_failed, reshape=reshape,
+                      leader_alternative=alternative, leader_note=note)
 
     if len(remaining) < 2:
         return result("land", [f"{len(remaining)} vehicle(s) left: no formation to fly"])
@@ -273,7 +561,6 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
     worst = float(np.max(np.abs(res))) if len(res) else 0.0
     new_leader, rule = _leader(lost_set, remaining, p_now, int(leader), successors, desired)
     vertices = [new_leader] + [v for v in remaining if v != new_leader]
-    m = len(vertices)
     if worst > REALIZABLE_TOL_M:
         return result("land", [f"the current desired distances are not realizable (max |residual| {worst:.3f} m > "
                                f"{REALIZABLE_TOL_M:g} m at the {where}): no desired realization to re-plan on"])
@@ -281,56 +568,40 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
     reach = np.linalg.norm(q, axis=1)
     far = int(np.argmax(reach))
     max_offset, farthest = float(reach[far]), vertices[far]
+    if int(leader) in lost_set and not any(s not in lost_set for s in successors):  # the closest-follower rule
+        alternative, note = _leader_note(vertices, q, spec)
 
     new_of = {v: k for k, v in enumerate(vertices)}
     keep = [k for k, (i, j) in enumerate(np.asarray(spec.edges, dtype=int).tolist())
             if i in new_of and j in new_of]
     induced_edges = np.array([[new_of[int(spec.edges[k, 0])], new_of[int(spec.edges[k, 1])]] for k in keep],
                              dtype=int).reshape(-1, 2)
-    rank, s_min = rigidity_rank(q, induced_edges)
-    induced = InducedRigidity(edges=len(keep), rank=rank, required_rank=rigid_rank(m), sigma_min=s_min)
+    att = _attempt(spec, q, induced_edges, np.asarray(spec.d_star, dtype=float)[keep], vertices)
+    if att.outcome != "land":
+        return result(att.outcome, [], att)
 
-    reasons: list[str] = []
-    if reach[far] >= spec.r_c:
-        worst_reach = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1).max(axis=1)
-        c = int(np.argmin(worst_reach))
-        hint = (f"; vehicle {vertices[c]} as leader would hold every vehicle within {worst_reach[c]:.3f} m"
-                + ("" if worst_reach[c] < spec.r_c else " (not inside r_c either)"))
-        reasons.append(f"vehicle {vertices[far]}'s desired offset from the new leader {new_leader} is "
-                       f"{reach[far]:.3f} m >= r_c = {spec.r_c:g} m (formation.enclosing_radius_m){hint}")
-
-    lo, hi = spec.d_low + spec.rho_inf, spec.d_up - spec.rho_inf
-    if induced.rigid:
-        graph = "kept"
-        kept_spec = replace(spec, n=m, edges=induced_edges, d_star=np.asarray(spec.d_star, dtype=float)[keep],
-                            offsets=q)
-        kept_findings = tuple(check_all(kept_spec))
-        failing = [f"FAIL {f.name}: {f.detail}" for f in kept_findings if not f.ok]
-        if reasons or not failing:  # flyable, or the enclosure fails (no other graph changes that)
-            return result("land" if reasons or failing else "kept", reasons + failing, kept_spec, kept_findings)
-        # rigid but failing a check (a flip that moves the leader, say): a re-solved graph may pass
-        kept_failed = tuple(f.name for f in kept_findings if not f.ok)
-        graph = "resolved"
-        new_edges, steps, stuck = _henneberg(q, lo, hi)
-        if stuck:
-            graph = "kept"
-            return result("land", failing + [f"re-solving instead is stuck: {stuck}"], kept_spec, kept_findings)
-    else:
-        graph = "resolved"
-        new_edges, steps, stuck = _henneberg(q, lo, hi)
-        if stuck:
-            return result("land", [f"the surviving {induced.edges} edge(s) are not rigid (rank {induced.rank} of "
-                                   f"{induced.required_rank}) and no minimally rigid graph can be built over the "
-                                   f"{m} remaining vehicles with edges in ({lo:.3f}, {hi:.3f}) m "
-                                   f"(d_low + rho_inf, d_up - rho_inf): {stuck}", *reasons])
-    edges = np.array(new_edges, dtype=int).reshape(-1, 2)
-    new_spec = replace(spec, n=m, edges=edges, d_star=edge_lengths(q, edges), offsets=q)  # desired distances
-    findings = tuple(check_all(new_spec))
-    reasons += [f"FAIL {f.name}: {f.detail}" for f in findings if not f.ok]
-    if reasons and kept_failed:
-        reasons.insert(0, f"the surviving edges are rigid but fail {', '.join(kept_failed)}; the re-solved graph "
-                          f"fails too")
-    return result("land" if reasons else "resolved", reasons, new_spec, findings)
+    trigger, why_not = _shape_trigger(att, q, spec)
+    if not trigger:
+        return result("land", att.reasons + ([why_not] if why_not else []), att)
+    r, lo, hi, how = _limits(spec, enc_margin, float(limit_margin_m))
+    new_q, method, scale, span, what = _reshape(q, r, lo, hi)
+    head = f"the desired shape of the {len(q)} remaining vehicles fails ({', '.join(trigger)})"
+    if new_q is None:
+        return result("land", [f"{head} and no admissible shape exists: {what} ({how})", *att.reasons], att)
+    change = np.linalg.norm(new_q - q, axis=1)
+    k = int(np.argmax(change))
+    reshape = Reshape(method=method, trigger=trigger, reach_limit_m=r, distance_limits_m=(lo, hi), scale_range=span,
+                      scale=scale, offsets_before=q, offsets=new_q, offset_change_m=change,
+                      max_offset_change_m=float(change[k]), moved_most=vertices[k],
+                      max_offset_m=float(np.linalg.norm(new_q, axis=1).max()),
+                      detail=(f"{head}: {what}; largest offset change {change[k]:.3f} m (vehicle {vertices[k]}), "
+                              f"farthest follower now {np.linalg.norm(new_q, axis=1).max():.3f} m from the new "
+                              f"leader; limits {how}"))
+    again = _attempt(spec, new_q, induced_edges, edge_lengths(new_q, induced_edges), vertices)
+    if again.outcome == "land":
+        return result("land", [f"{reshape.detail}; the re-shaped formation still fails", *again.reasons],
+                      again, reshape)
+    return result("reshaped", [], again, reshape)
 
 
 _SIDE = {"low": "lower-bound (e + rho_low(0))", "up": "upper-bound (rho_up(0) - e)"}

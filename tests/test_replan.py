@@ -137,24 +137,119 @@ def test_scenario1_losing_each_vehicle(s1: CheckSpec) -> None:
         print(f"scenario1 loses {v}: {r.outcome} ({r.graph}), leader {r.leader}, max offset "
               f"{r.max_offset_m:.3f} m; {r.leader_rule}; failed {[f.name for f in r.failed]}")
     assert {v: (r.outcome, r.leader, len(r.spec.edges)) for v, r in out.items()} == {
-        0: ("land", 1, 6), 1: ("kept", 0, 6), 2: ("kept", 0, 6), 3: ("kept", 0, 6), 4: ("kept", 0, 6)}
+        0: ("reshaped", 1, 6), 1: ("kept", 0, 6), 2: ("kept", 0, 6), 3: ("kept", 0, 6), 4: ("kept", 0, 6)}
     for v in range(1, 5):
         # K4 = 6 = 3 x 4 - 6 edges: minimally rigid, d* unchanged, every check passes
         r = out[v]
-        assert r.ok and r.failed == () and r.induced.minimal and r.spec.n == 4
+        assert r.ok and r.failed == () and r.induced.minimal and r.spec.n == 4 and r.reshape is None
         assert r.vertices == tuple(u for u in range(5) if u != v)
         np.testing.assert_allclose(np.sort(r.spec.d_star), [D0] * 3 + [5.0] * 3, atol=1e-6)
-    # the leader lost: the four followers are a regular tetrahedron of edge 5 m, so whichever leads,
-    # the other three are 5 m away, beyond r_c = 4.6 m (the sphere obstacle avoidance relies on)
-    r = out[0]
-    assert r.outcome == "land" and not r.ok and r.graph == "kept"
-    assert r.max_offset_m == pytest.approx(5.0, abs=1e-6)
-    assert r.reasons[0].startswith("vehicle 2's desired offset from the new leader 1 is 5.000 m >= r_c = 4.6 m")
-    assert "(not inside r_c either)" in r.reasons[0]
-    assert [f.name for f in r.failed] == ["leader_enclosure"]
-    # the new leader: every follower is D0 = 3.062 m from the lost leader's last position, a tie: lowest index
-    assert r.leader == 1 and "follower 1 is closest to the lost leader's last known position" in r.leader_rule
+    # losing the leader (0) re-shapes the formation: test_scenario1_leader_loss_is_reshaped_and_flies
+
+
+def test_scenario1_leader_loss_is_reshaped_and_flies(s1: CheckSpec) -> None:
+    """The four followers left are a regular tetrahedron of edge 5 m: whichever leads, the other three are
+    5 m away, beyond r_c = 4.6 m. The offsets are scaled about the new leader by s = 0.62 instead of landing:
+    every distance 3.1 m = r_c - (rho_inf + radius), inside L = 3.089 m (blind-flight spacing 3.039 + 0.05)."""
+    pos = s1.offsets + UP
+    r = replan(s1, [0], pos, leader=0)
+    rs = r.reshape
+    print(f"scenario1 loses its leader: {r.outcome} ({r.graph}), leader {r.leader}; {rs.detail}")
+    assert r.ok and r.outcome == "reshaped" and r.graph == "kept" and r.reasons == ()
+    # the leader rule is unchanged: every follower is D0 = 3.062 m from the lost leader's last position,
+    # a tie, so the lowest index leads; no other vehicle would hold the rest within r_c either
+    assert r.leader == 1 and r.vertices == (1, 2, 3, 4)
+    assert "follower 1 is closest to the lost leader's last known position" in r.leader_rule
     assert "3.062 m" in r.leader_rule
+    assert r.leader_alternative is None and r.leader_note.startswith("no remaining vehicle holds every other")
+    assert r.max_offset_m == pytest.approx(5.0, abs=1e-6) and r.farthest == 2  # before the reshape
+    # the limits: R = 4.6 - (1.1 + 0.4) = 3.1; L = max(1.6 + 1.1, 1.1 + 0.8 + 0.679 + 0.46) + 0.05; H = 5.35
+    u = 3 * math.sqrt(2) * 0.16
+    assert rs.trigger == ("leader_enclosure",) and rs.method == "scale"
+    assert rs.reach_limit_m == pytest.approx(3.1, abs=1e-12)
+    assert rs.distance_limits_m == pytest.approx((1.1 + 0.8 + u + 0.46 + 0.05, 6.5 - 1.1 - 0.05), abs=1e-9)
+    assert rs.scale_range == pytest.approx((rs.distance_limits_m[0] / 5.0, 0.62), abs=1e-6)
+    assert rs.scale == pytest.approx(0.62, abs=1e-6)  # the largest admissible scale
+    assert rs.max_offset_m == pytest.approx(3.1, abs=1e-9)
+    np.testing.assert_allclose(rs.offset_change_m, [0.0, 1.9, 1.9, 1.9], atol=1e-6)
+    assert rs.max_offset_change_m == pytest.approx(1.9, abs=1e-6) and rs.moved_most == 2
+    sp = r.spec
+    np.testing.assert_allclose(sp.offsets, 0.62 * (s1.offsets[[1, 2, 3, 4]] - s1.offsets[1]), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(sp.offsets, axis=1), [0.0, 3.1, 3.1, 3.1], atol=1e-6)
+    # d* from the new shape, every one admissible with the margin: eq. 16 slack 0.4 m, eq. 17 slack 2.3 m
+    np.testing.assert_allclose(sp.d_star, edge_lengths(sp.offsets, sp.edges), atol=1e-12)
+    np.testing.assert_allclose(sp.d_star, [3.1] * 6, atol=1e-6)
+    assert np.all((sp.d_star > sp.d_low + sp.rho_inf + 0.05) & (sp.d_star < sp.d_up - sp.rho_inf - 0.05))
+    assert sp.n == 4 and len(sp.edges) == 6 and is_minimally_rigid(sp.offsets, sp.edges)
+    assert r.induced.minimal and r.failed == () and len(r.findings) == 19
+    values = {f.name: f.values for f in r.findings}
+    assert values["leader_enclosure"]["max_leader_distance_m"] == pytest.approx(3.1, abs=1e-6)
+    assert values["blind_flight_gcs_lost"]["margin_m"] == pytest.approx(3.1 - 1.1 - 0.8 - u - 0.46, abs=1e-6)
+    # the vehicles are still at the old shape (every edge 1.9 m long): the restarted bounds hold them,
+    # rho_up(0) - e = (6.5 - 3.1) - 1.9 = 1.5 m, with the controller's uncertainty u as margin
+    rc = restart_check(sp, r.take(pos), margin_m=u)
+    assert rc.ok and rc.worst_side == "up" and rc.worst_margin_m == pytest.approx(1.5, abs=1e-6)
+
+
+def test_reshape_optimises_when_no_uniform_scale_fits(s1: CheckSpec) -> None:
+    """A close pair (2.0 m) and a far vehicle (8.106 m from the new leader, r_c = 8): shrinking enough for
+    R = 8 - 0.9 = 7.1 m would put the pair below L = 1.81 m (s <= 0.876 < 0.905), so the offsets are
+    optimised: vehicle 3 moves 1.006 m straight towards the new leader, the others stay."""
+    p = np.array([[0, 0, 0], [1.9, 0, 0], [-2, 3, 0], [-6.2, 0, 0.3], [-2, 3, 2]], dtype=float)
+    sp0 = framework(s1, p, [(1, 0), (2, 0), (3, 0), (4, 0), (1, 2), (1, 4), (2, 4), (2, 3), (3, 4)])
+    assert is_minimally_rigid(sp0.offsets, sp0.edges) and [f.name for f in check_all(sp0) if not f.ok] == []
+    r = replan(sp0, [0], p + UP, leader=0)
+    rs = r.reshape
+    print(f"optimised reshape: {rs.detail}")
+    assert r.ok and r.outcome == "reshaped" and r.graph == "resolved" and r.failed == ()
+    assert r.leader == 1 and r.vertices == (1, 2, 3, 4) and "1.900 m" in r.leader_rule
+    # the five surviving follower edges are not rigid on 4 vertices and (1,3) is 8.106 m > d_up - rho_inf
+    assert (r.induced.edges, r.induced.rank, r.induced.required_rank) == (5, 5, 6)
+    assert rs.method == "optimise" and rs.scale is None
+    assert rs.trigger == ("leader_enclosure", "re-solve stuck on inadmissible pair distances")
+    assert rs.scale_range == pytest.approx((1.81 / 2.0, 7.1 / np.linalg.norm(p[3] - p[1])), abs=1e-9)
+    far = float(np.linalg.norm(p[3] - p[1]))
+    assert far == pytest.approx(8.106, abs=1e-3)
+    np.testing.assert_allclose(rs.offset_change_m, [0.0, 0.0, far - 7.1, 0.0], atol=1e-4)
+    assert rs.max_offset_change_m == pytest.approx(1.006, abs=1e-3) and rs.moved_most == 3
+    sp = r.spec
+    reach = np.linalg.norm(sp.offsets, axis=1)
+    assert reach.max() <= 7.1 and reach.max() == pytest.approx(7.1, abs=1e-5)
+    i, j = np.triu_indices(4, 1)
+    pair = np.linalg.norm(sp.offsets[i] - sp.offsets[j], axis=1)
+    assert pair.min() >= 1.81 and pair.max() <= 7.45
+    assert len(sp.edges) == 6 and is_minimally_rigid(sp.offsets, sp.edges) and degree(sp, 0) == 3
+    np.testing.assert_allclose(sp.d_star, edge_lengths(sp.offsets, sp.edges), atol=1e-12)
+    # the rule's leader is kept, but vehicle 2 would hold the others within 5.170 m < r_c: said so
+    assert r.leader_alternative == 2 and "vehicle 2 as leader would hold every other within 5.170 m" in r.leader_note
+    assert "whoever leads" in r.leader_note  # (1,3) is too long for an edge anyway
+    # taking that advice: vehicle 2 leads, and a uniform scale fits (s = 7.45 / 8.106, the longest pair to H)
+    r2 = replan(sp0, [0], p + UP, leader=0, successors=[2])
+    assert r2.ok and r2.leader == 2 and r2.leader_alternative is None and r2.outcome == "reshaped"
+    assert r2.reshape.method == "scale" and r2.reshape.scale == pytest.approx(7.45 / far, abs=1e-9)
+
+
+def test_no_admissible_shape_lands_and_says_why(s1: CheckSpec) -> None:
+    pos = s1.offsets + UP
+    # d_low 2.2 m: every follower must be >= L = 2.2 + 1.1 + 0.05 = 3.35 m from the new leader, but within
+    # R = 3.1 m of it
+    r = replan(replace(s1, d_low=2.2), [0], pos, leader=0)
+    assert r.outcome == "land" and not r.ok and r.reshape is None and r.leader == 1
+    assert r.reasons[0].startswith("the desired shape of the 4 remaining vehicles fails (leader_enclosure) and no "
+                                   "admissible shape exists: every follower must be at least L = 3.350 m from the "
+                                   "new leader and at most R = 3.100 m from it: L > R")
+    assert [f.name for f in r.failed] == ["leader_enclosure"]
+    # a tighter enclosure margin than the default rho_inf + radius = 1.5 m lets it fit again: R = 3.6 m
+    r = replan(replace(s1, d_low=2.2), [0], pos, leader=0, enclosure_margin_m=1.0)
+    assert r.outcome == "reshaped" and r.reshape.scale == pytest.approx(0.72, abs=1e-6) and r.failed == ()
+    # d_low 1.2 m fails contact_distance, which no shape fixes: no reshape is tried
+    r = replan(replace(s1, d_low=1.2), [0], pos, leader=0)
+    assert r.outcome == "land" and r.reshape is None
+    assert [f.name for f in r.failed] == ["leader_enclosure", "contact_distance"]
+    assert r.reasons[-1] == ("no new shape tried: contact_distance fail(s), which the reshape limits do not "
+                             "address (besides leader_enclosure)")
+    with pytest.raises(ValueError, match="limit_margin_m must be finite and >= 0"):
+        replan(s1, [0], pos, leader=0, limit_margin_m=-0.1)
 
 
 def test_leader_rule_unknown_position_ties_go_to_the_lowest_index(s1: CheckSpec) -> None:
@@ -283,3 +378,34 @@ def test_replanned_spec_plugs_into_the_law() -> None:
     print(f"max |e| {first:.3f} -> {last:.3f} m after 30 s, max bound ratio {worst:.3f}")
     assert first > 0.03 and last < 0.1 * first and worst < 0.5
     assert np.linalg.norm(p[0] - start[0]) > 5.0  # the leader flew towards waypoint 1
+
+
+def test_reshaped_leader_loss_flies_the_law() -> None:
+    """Scenario 1 without its leader, reshaped (s = 0.62), flown by control.law from where the vehicles are
+    (the old shape: every edge error +1.9 m). Single integrators, 20 Hz, 40 s: the pairs close at most at
+    max_relative_speed 0.2 m/s, yet stay inside the restarted, shrinking bounds (max bound ratio 0.872,
+    no violation) and reach the new shape (|e| < 1 mm)."""
+    from control.law import FormationController
+    from scenario.adapt import control_spec
+
+    sc = load_scenario(ROOT / "configs" / "scenario1.yaml")
+    start = check_spec(sc).offsets + np.asarray(sc.navigation.start_m)
+    r = replan(check_spec(sc), [0], start, leader=0)
+    assert r.outcome == "reshaped" and r.vertices == (1, 2, 3, 4)
+    base = control_spec(sc)
+    cs = replace(base, n=r.spec.n, edge_i=r.spec.edges[:, 0].copy(), edge_j=r.spec.edges[:, 1].copy(),
+                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0)
+    p = r.take(start)
+    ctl = FormationController(cs)
+    ctl.engage(0.0)
+    first = worst = None
+    for k in range(800):
+        out = ctl.step(k * 0.05, p, None, 0.05)
+        first = np.max(np.abs(out.error_m)) if first is None else first
+        worst = max(worst or 0.0, out.max_bound_ratio)
+        assert out.violations == 0
+        p = p + 0.05 * out.velocity_enu
+    last = float(np.max(np.abs(out.error_m)))
+    print(f"reshaped scenario 1: max |e| {first:.3f} -> {last:.2e} m after 40 s, max bound ratio {worst:.3f}")
+    assert first == pytest.approx(1.9, abs=1e-5) and last < 1e-3 and worst < 0.95
+    np.testing.assert_allclose(np.linalg.norm(p[1:] - p[0], axis=1), [3.1] * 3, atol=1e-3)
