@@ -57,8 +57,10 @@ RESHAPE_TOL_M = 1e-6
 #: encode (reach <= r_c - margin; every pair distance in [L, H], see :class:`Reshape`). Only when every
 #: failing check is one of these is a new shape tried: the others either fail whatever the shape
 #: (contact distance, detection, the workspace with r_c, navigation) or are the graph's to answer
-#: (rigidity, flips). position_uncertainty is here for its eq. 16-17 part, which on the flown bounds
-#: (d_low + u, d_up - u, rho_inf - u) is the same inequality as on the scenario's.
+#: (rigidity, flips; except a flip that keeps every leader distance and fails only by a vehicle beyond
+#: r_c, which the shape answers: :func:`_flip_only_beyond_r_c`). position_uncertainty is here for its
+#: eq. 16-17 part, which on the flown bounds (d_low + u, d_up - u, rho_inf - u) is the same inequality
+#: as on the scenario's.
 SHAPE_CHECKS = frozenset({"leader_enclosure", "distance_limits", "eq16_lower_bound", "eq17_upper_bound",
                           "position_uncertainty", "blind_flight_gcs_lost", "blind_flight_vehicle_lost"})
 
@@ -310,10 +312,21 @@ def _attempt(spec: CheckSpec, q: np.ndarray, induced_edges: np.ndarray, kept_d_s
                     kept_failed, False)
 
 
+def _flip_only_beyond_r_c(f: Finding) -> bool:
+    """A failing flip_ambiguity whose flips keep every leader distance and fail only by a vehicle beyond r_c.
+
+    Such a flip is a shape problem: the leader distances are those of the desired shape, so a shape
+    inside R < r_c leaves the flip harmless (a warning).
+    """
+    if f.name != "flip_ambiguity" or f.ok:
+        return False
+    return all(a["leader_shift_m"] <= REALIZABLE_TOL_M for a in f.values["ambiguities"])
+
+
 def _shape_trigger(att: _Attempt, q: np.ndarray, spec: CheckSpec) -> tuple[tuple[str, ...], str]:
     """(why a new shape is worth trying, or (); else why not, or "" when no shape check failed at all)."""
-    failing = [f.name for f in att.findings if not f.ok]
-    shape = [f for f in failing if f in SHAPE_CHECKS]
+    failing = [f.name for f in att.findings if not f.ok and not _flip_only_beyond_r_c(f)]
+    shape = [f.name for f in att.findings if not f.ok and (f.name in SHAPE_CHECKS or _flip_only_beyond_r_c(f))]
     other = [f for f in failing if f not in SHAPE_CHECKS]
     dist = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=-1)[np.triu_indices(len(q), 1)]
     lo, hi = spec.d_low + spec.rho_inf, spec.d_up - spec.rho_inf
@@ -498,7 +511,8 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
       The new leader is joined to every vehicle whenever that is admissible and non-degenerate, so
       no flip can change a leader-to-vehicle distance.
     - ``"reshaped"``: the desired shape could not fly for shape reasons only (every failing check in
-      :data:`SHAPE_CHECKS`, or the re-solve stuck with a pair distance outside the admissible range),
+      :data:`SHAPE_CHECKS` or a flip failing only by a vehicle beyond r_c, or the re-solve stuck with
+      a pair distance outside the admissible range or a vehicle beyond r_c),
       so the desired offsets are re-solved (:class:`Reshape`: the uniform scale about the new leader
       closest to 1 that meets the limits, else the least-displacement offsets), and the graph is chosen
       again on the new shape as above (kept edges with the new shape's d*, else Henneberg), then

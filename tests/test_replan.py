@@ -229,6 +229,25 @@ def test_reshape_optimises_when_no_uniform_scale_fits(s1: CheckSpec) -> None:
     assert r2.reshape.method == "scale" and r2.reshape.scale == pytest.approx(7.45 / far, abs=1e-9)
 
 
+def test_flip_beyond_r_c_alone_is_a_shape_problem(h9: CheckSpec) -> None:
+    """h9 with r_c = 5 m loses its leader: new leader 2 has vehicle 5 at 6.182 m. The re-solved graph joins
+    the leader to everyone, so its flips keep every leader distance and fail flip_ambiguity only by putting
+    vehicle 5 beyond r_c: that is the shape's fault too, so the offsets are scaled to R = 5 - 0.9 = 4.1 m."""
+    sp0 = replace(h9, r_c=5.0)
+    r = replan(sp0, [0], h9.offsets + UP, leader=0)
+    rs = r.reshape
+    assert r.leader == 2 and r.farthest == 5 and r.max_offset_m == pytest.approx(6.182, abs=1e-3)
+    assert r.ok and r.outcome == "reshaped" and r.graph == "resolved" and r.failed == ()
+    assert rs.trigger == ("flip_ambiguity", "leader_enclosure") and rs.method == "scale"
+    assert rs.scale == pytest.approx(4.1 / r.max_offset_m, abs=1e-12) and rs.max_offset_m == pytest.approx(4.1)
+    assert rs.max_offset_change_m == pytest.approx(r.max_offset_m - 4.1, abs=1e-9) and rs.moved_most == 5
+    sp = r.spec
+    assert sp.n == 8 and len(sp.edges) == 18 and is_minimally_rigid(sp.offsets, sp.edges) and degree(sp, 0) == 7
+    flips = next(f for f in r.findings if f.name == "flip_ambiguity")
+    assert flips.severity == "warn"
+    assert all(a["leader_shift_m"] < 1e-6 and a["max_leader_distance_m"] < 5.0 for a in flips.values["ambiguities"])
+
+
 def test_no_admissible_shape_lands_and_says_why(s1: CheckSpec) -> None:
     pos = s1.offsets + UP
     # d_low 2.2 m: every follower must be >= L = 2.2 + 1.1 + 0.05 = 3.35 m from the new leader, but within
