@@ -359,9 +359,11 @@ def test_arming_refused_in_the_air(make_server, clients, autopilot):
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_disarm_in_flight_needs_force_and_arming_needs_ready(make_server, clients, autopilot):
-    srv, port = make_server(autopilot, ready_delay_s=3.0)
+    # 30 s of vehicle time before ready (3 s wall at speed-up 10): room for the client's checks below on a
+    # loaded machine (3 s of vehicle time was 0.3 s wall, and a busy machine sometimes lost that race)
+    srv, port = make_server(autopilot, ready_delay_s=30.0)
     c = clients(port)
-    assert c.tb_ms < 3000
+    assert c.tb_ms < 30000
     assert not c.last["SYS_STATUS"].onboard_control_sensors_health & ml.MAV_SYS_STATUS_PREARM_CHECK
     assert c.command(ml.MAV_CMD_COMPONENT_ARM_DISARM, 1) != ml.MAV_RESULT_ACCEPTED
     assert c.statustexts and ("PreArm" in c.statustexts[-1] or "denied" in c.statustexts[-1])
