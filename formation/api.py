@@ -218,14 +218,16 @@ async def fly_formation_async(scenario: ScenarioLike, vehicles: Sequence[str] | 
     urls = _flight_links(vehicles)
     if not urls:
         raise ValueError(f"vehicles: no link for the {sc.n_vehicles} vehicles of {sc.name}")
-    if len(set(urls)) != len(urls):
+    if len({parse_url(u) for u in urls}) != len(urls):  # one address however it is spelled
         raise ValueError(f"vehicles: the same link is given twice: {urls}")
     if autopilot not in ("auto", "ardupilot", "px4"):
         raise ValueError(f"autopilot must be 'auto', 'ardupilot' or 'px4', got {autopilot!r}")
     if not 1 <= gcs_sysid <= 255:
         raise ValueError(f"gcs_sysid must be in 1..255, got {gcs_sysid}")
-    for u in [*urls, *forward, *([joystick] if joystick else [])]:
+    for u in [*urls, *([joystick] if joystick else [])]:
         parse_url(u)  # UrlError (a ValueError) naming the URL
+    for u in forward:
+        parse_url(u, udp="udpout")  # as the ground station opens a forward (an output, like MAVProxy's --out)
     if joystick and not joystick_expose and not is_loopback_url(joystick):
         raise ValueError(f"joystick {joystick} is not a loopback address: anyone who can reach it could steer the "
                          "leader; pass joystick_expose=True to allow it (and sign with key=)")

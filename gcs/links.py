@@ -750,6 +750,8 @@ async def open_link(url: str | LinkAddress, src_system: int = 255, on_message: M
         raise
     except OSError as exc:
         raise LinkError(f"{url}: cannot open: {exc.strerror or exc}") from exc
+    except termios.error as exc:  # not a tty (e.g. a plain file given as the serial device)
+        raise LinkError(f"{url}: cannot open: {addr.device} is not a serial port ({exc.args[-1]})") from exc
     log.info("link %s open", url)
     return link
 

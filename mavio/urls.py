@@ -225,7 +225,7 @@ def _parse_pymavlink(u: str, name: str, udp: str, expected: str) -> LinkAddress:
     if u.startswith("/"):
         device, sep, baud_s = u.partition(",")
         return _serial(name, device, baud_s if sep else str(DEFAULT_BAUD), "", flow_control=False)
-    if u.upper().startswith("COM"):
+    if re.fullmatch(r"COM\d+(,\d*)?", u, re.IGNORECASE):  # not a host that starts with "com"
         raise UrlError(f"{name}: COM ports are Windows devices and this program runs on POSIX (a serial "
                        "port is /dev/ttyUSB0,57600 or the like)")
     if u.count(":") == 1 and u.rpartition(":")[2].isdigit():  # pymavlink: a bare HOST:PORT is udp
@@ -237,7 +237,7 @@ def _parse_pymavlink(u: str, name: str, udp: str, expected: str) -> LinkAddress:
 def _serial(name: str, device: str, baud_s: str, scheme: str, *, flow_control: bool) -> LinkAddress:
     if not device.startswith("/") or len(device) < 2:
         raise UrlError(f"{name}: serial device {device!r} must be a path (/dev/ttyUSB0)")
-    if not baud_s.isdigit():
+    if not (baud_s.isascii() and baud_s.isdigit()):
         raise UrlError(f"{name}: baud rate {baud_s!r} is not an integer")
     baud = int(baud_s)
     if baud not in SERIAL_BAUDS:

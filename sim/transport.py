@@ -30,7 +30,9 @@ import socket
 import time
 from typing import ClassVar
 
-from mavio.framing import MARKER_V2, frame_length_v2
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from mavio.framing import MARKER_V2, frame_crc, frame_length_v2
 
 Address = tuple[str, int]
 Received = list[tuple[bytes, Address | None]]
@@ -42,6 +44,22 @@ HEADER_LEN_V1 = 6
 TCP_BACKLOG_BYTES = 1 << 20  # unsent bytes kept for a slow TCP client; beyond it whole datagrams are dropped
 
 
+def _crc_ok(buf: bytearray, k: int, known_only: bool = False) -> bool:
+    """The CRC of the frame at ``buf[k]`` (complete) against its message's CRC_EXTRA; a message id the
+    dialect does not know passes (it cannot be checked), unless ``known_only``."""
+    if buf[k] == MARKER_V2:
+        plen, head = buf[k + 1], 10
+        msgid = buf[k + 7] | buf[k + 8] << 8 | buf[k + 9] << 16
+    else:
+        plen, head = buf[k + 1], HEADER_LEN_V1
+        msgid = buf[k + 5]
+    cls = mavlink2.mavlink_map.get(msgid)
+    if cls is None:
+        return not known_only
+    end = k + head + plen
+    return frame_crc(bytes(buf[k + 1:end]), cls.crc_extra) == (buf[end] | buf[end + 1] << 8)
+
+
 class PortError(OSError):
     """A port cannot be opened (the server turns it into a SimError naming the vehicle)."""
 
@@ -51,10 +69,15 @@ class FrameSplitter:
 
     :meth:`feed` returns every complete frame received so far, concatenated, and keeps an unfinished
     one for the next call. Bytes before a frame marker are passed on as they are (the parser counts
-    them as ``bad_prefix``), so a corrupt stream loses at most the frames its garbage overlaps."""
+    them as ``bad_prefix``), so a corrupt stream loses at most the frames its garbage overlaps. A
+    marker is a frame start only if its frame's CRC checks out (an unknown message id cannot be checked
+    and is trusted); an unfinished one is given up once a whole valid frame follows it, so a stray
+    0xFD / 0xFE byte cannot hold back the frames behind it. A stray marker byte is dropped (counted in
+    ``stray_markers``): passed on, it would make the parser swallow the frames after it as its payload."""
 
     def __init__(self) -> None:
         self._buf = bytearray()
+        self.stray_markers = 0
 
     def feed(self, data: bytes) -> bytes:
         buf = self._buf
@@ -74,11 +97,33 @@ class FrameSplitter:
                 k += 1  # garbage: handed on, counted by the parser
                 continue
             if k + length > n:
-                break
-            k += length
+                if not self._valid_frame_after(buf, k + 1, n):
+                    break
+            elif _crc_ok(buf, k):
+                k += length
+                continue
+            # a stray marker (a whole valid frame follows before its claimed end, or its CRC fails)
+            del buf[k]
+            n -= 1
+            self.stray_markers += 1
         out = bytes(buf[:k])
         del buf[:k]
         return out
+
+    @staticmethod
+    def _valid_frame_after(buf: bytearray, start: int, n: int) -> bool:
+        """Whether a whole frame with a good CRC starts somewhere in ``buf[start:n]``."""
+        for j in range(start, n):
+            b = buf[j]
+            if b == MARKER_V2 and j + 3 <= n:
+                length = frame_length_v2(buf[j + 1], buf[j + 2])
+            elif b == MARKER_V1 and j + 2 <= n:
+                length = HEADER_LEN_V1 + buf[j + 1] + 2
+            else:
+                continue
+            if j + length <= n and _crc_ok(buf, j, known_only=True):
+                return True
+        return False
 
     @property
     def pending(self) -> int:

@@ -369,3 +369,28 @@ def test_client_urls_follow_the_layouts() -> None:
     with pytest.raises(ValueError, match="port layout"):
         client_urls("qgc", 1)
     assert np.array_equal(np.diff([ardupilot_port(i) for i in range(5)]), [10] * 4)
+
+
+def test_tcp_stream_splitter_resyncs_past_stray_markers_and_bad_crcs() -> None:
+    """A stray 0xFD / 0xFE byte on the TCP stream (or a frame whose CRC fails) must not hold back or swallow
+    the frames behind it: the splitter drops such a marker and hands on the valid frames at once."""
+    from sim.transport import FrameSplitter
+
+    mav = m2.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = bytes(m2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav))
+
+    def parsed(data: bytes) -> list[str]:
+        rx = m2.MAVLink(None)
+        rx.robust_parsing = True
+        return [m.get_type() for m in rx.parse_buffer(data) or []]
+
+    s = FrameSplitter()
+    out = s.feed(b"\xfd" + hb)  # the stray marker claims 253 payload bytes; a whole heartbeat follows
+    assert parsed(out) == ["HEARTBEAT"] and s.pending == 0 and s.stray_markers == 1
+    bad = bytearray(hb)
+    bad[-1] ^= 0xFF  # a heartbeat with a broken CRC, then a good one
+    out = s.feed(bytes(bad) + hb)
+    assert parsed(out).count("HEARTBEAT") == 1 and s.pending == 0 and s.stray_markers == 2
+    assert s.feed(hb[:7]) == b"" and s.pending == 7  # an unfinished frame waits for the rest
+    assert parsed(s.feed(hb[7:])) == ["HEARTBEAT"] and s.pending == 0
+    assert s.feed(b"\xfe") == b"" and s.pending == 1  # a lone marker waits: it may start a frame

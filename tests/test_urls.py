@@ -239,3 +239,20 @@ def test_a_scenarios_vehicle_links_are_checked_by_the_loader(tmp_path):
     (tmp_path / "bad.yaml").write_text(good.replace("'udp://127.0.0.1:14541'", "'udp:14541'"))
     with pytest.raises(ConfigError, match=r"vehicles\.links\[1\].*'udp:14541': expected udp:HOST:PORT"):
         load_scenario(tmp_path / "bad.yaml")
+
+
+def test_hosts_that_start_with_com_are_hosts_and_com_ports_are_refused() -> None:
+    for url in ("computer:14550", "commander.local:14550", "udpout:compute1:14550"):
+        assert parse_url(url).host == url.rsplit(":", 2)[-2], url
+    for url in ("COM3", "com4,57600"):
+        with pytest.raises(UrlError, match="COM ports are Windows devices"):
+            parse_url(url)
+    with pytest.raises(UrlError, match=r"baud rate '²' is not an integer"):
+        parse_url("/dev/ttyS0,²")  # a digit to str.isdigit, not to int()
+
+
+def test_a_serial_device_that_is_not_a_tty_is_a_link_error_naming_it() -> None:
+    from mavio.errors import LinkError
+
+    with pytest.raises(LinkError, match=r"/dev/null,57600: cannot open: /dev/null is not a serial port"):
+        asyncio.run(open_link("/dev/null,57600"))
