@@ -208,43 +208,20 @@ class VehiclePort:
         return 0
 
 
-class UdpListenPort(VehiclePort):
-    """``base``: bind BASE_PORT + i, answer whoever talks to it (module docstring)."""
-
-    KIND = "base"
+class _UdpPort(VehiclePort):
+    """One bound UDP socket; a layout says where replies go (:meth:`destinations`, :meth:`note_peer`)."""
 
     def __init__(self, index: int, host: str, port: int) -> None:
         super().__init__(index, host, port)
         self.sock: socket.socket | None = None
-        self.peers: dict[Address, float] = {}  # address -> last wall time, most recent last
-
-    def describe(self) -> str:
-        return str(self.port)
 
     def open(self, sel: selectors.BaseSelector) -> None:
         self.sock = self._udp_socket(sel)
-
-    def note_peer(self, addr: Address) -> None:
-        peers = self.peers
-        peers.pop(addr, None)
-        peers[addr] = time.monotonic()
-        if len(peers) > MAX_PEERS:
-            peers.pop(next(iter(peers)))
 
     def readable(self, sock: socket.socket, sel: selectors.BaseSelector) -> Received:
         got: Received = []
         self.rx_errors += self._read_udp(sock, got)
         return got
-
-    def destinations(self) -> list[Address]:
-        peers = self.peers
-        if not peers:
-            return []
-        now = time.monotonic()
-        last = next(reversed(peers))
-        for addr in [a for a, t in peers.items() if now - t > PEER_TIMEOUT_WALL_S and a != last]:
-            del peers[addr]
-        return list(reversed(peers))
 
     def send(self, datagrams: list[bytes], outs: list[Address]) -> None:
         if self.sock is None:
@@ -259,27 +236,48 @@ class UdpListenPort(VehiclePort):
             self.sock = None
 
 
-class Px4UdpPort(VehiclePort):
+class UdpListenPort(_UdpPort):
+    """``base``: bind BASE_PORT + i, answer whoever talks to it (module docstring)."""
+
+    KIND = "base"
+
+    def __init__(self, index: int, host: str, port: int) -> None:
+        super().__init__(index, host, port)
+        self.peers: dict[Address, float] = {}  # address -> last wall time, most recent last
+
+    def describe(self) -> str:
+        return str(self.port)
+
+    def note_peer(self, addr: Address) -> None:
+        peers = self.peers
+        peers.pop(addr, None)
+        peers[addr] = time.monotonic()
+        if len(peers) > MAX_PEERS:
+            peers.pop(next(iter(peers)))
+
+    def destinations(self) -> list[Address]:
+        peers = self.peers
+        if not peers:
+            return []
+        now = time.monotonic()
+        last = next(reversed(peers))
+        for addr in [a for a, t in peers.items() if now - t > PEER_TIMEOUT_WALL_S and a != last]:
+            del peers[addr]
+        return list(reversed(peers))
+
+
+class Px4UdpPort(_UdpPort):
     """``px4``: bind 14580 + i, push to 127.0.0.1:14540 + i, lock onto the first sender (module docstring)."""
 
     KIND = "px4"
 
     def __init__(self, index: int, host: str, port: int, remote_port: int) -> None:
         super().__init__(index, host, port)
-        self.sock: socket.socket | None = None
         self.partner: Address = ("127.0.0.1", remote_port)
         self.partner_learned = False
 
     def describe(self) -> str:
         return f"{self.port}->{self.partner[1]}"
-
-    def open(self, sel: selectors.BaseSelector) -> None:
-        self.sock = self._udp_socket(sel)
-
-    def readable(self, sock: socket.socket, sel: selectors.BaseSelector) -> Received:
-        got: Received = []
-        self.rx_errors += self._read_udp(sock, got)
-        return got
 
     def note_peer(self, addr: Address) -> None:
         if not self.partner_learned:  # the first sender, once and for good
@@ -288,19 +286,6 @@ class Px4UdpPort(VehiclePort):
 
     def destinations(self) -> list[Address]:
         return [self.partner]
-
-    def send(self, datagrams: list[bytes], outs: list[Address]) -> None:
-        if self.sock is None:
-            return
-        dests = list(outs)
-        if self.partner not in dests:
-            dests.append(self.partner)
-        self._sendto(self.sock, datagrams, dests)
-
-    def close(self) -> None:
-        if self.sock is not None:
-            self.sock.close()
-            self.sock = None
 
 
 class TcpServerPort(VehiclePort):

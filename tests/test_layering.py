@@ -69,7 +69,7 @@ def test_every_import_points_down_the_layers(package: str) -> None:
 
 
 def test_every_package_of_ours_is_in_the_graph() -> None:
-    found = {p.parent.name for p in ROOT.glob("*/__init__.py")} - {"tests", "benchmarks"}
+    found = {p.parent.name for p in ROOT.glob("*/__init__.py")}  # tests/ and benchmarks/ are not packages
     assert found == set(ALLOWED)
 
 

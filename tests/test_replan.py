@@ -370,30 +370,15 @@ def test_replanned_spec_plugs_into_the_law() -> None:
     Scenario 1 loses vehicle 2; the rest (K4) start up to 0.1 m per axis off their desired positions
     (max |e| 0.063 m) and fly the law (single integrators, 20 Hz, 30 s): the errors shrink (to < 1 mm)
     and never leave the bounds (max bound ratio 0.07)."""
-    from control.law import FormationController
-    from scenario.adapt import control_spec
-
     sc = load_scenario(ROOT / "configs" / "scenario1.yaml")
     s1 = check_spec(sc)
     start = s1.offsets + np.asarray(sc.navigation.start_m)
     r = replan(s1, [2], start, leader=0)
     assert r.outcome == "kept" and r.vertices == (0, 1, 3, 4)
-    base = control_spec(sc)
-    cs = replace(base, n=r.spec.n, edge_i=r.spec.edges[:, 0].copy(), edge_j=r.spec.edges[:, 1].copy(),
-                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0)
     p = r.take(start) + np.random.default_rng(3).uniform(-0.1, 0.1, (4, 3))
     rc = restart_check(r.spec, p, margin_m=0.05)
     assert rc.ok
-    ctl = FormationController(cs)
-    ctl.engage(0.0)
-    first = worst = None
-    for k in range(600):
-        out = ctl.step(k * 0.05, p, None, 0.05)
-        first = np.max(np.abs(out.error_m)) if first is None else first
-        worst = max(worst or 0.0, out.max_bound_ratio)
-        assert out.violations == 0
-        p = p + 0.05 * out.velocity_enu
-    last = float(np.max(np.abs(out.error_m)))
+    first, last, worst, p = _fly_law(sc, r, p, 600)
     print(f"max |e| {first:.3f} -> {last:.3f} m after 30 s, max bound ratio {worst:.3f}")
     assert first > 0.03 and last < 0.1 * first and worst < 0.5
     assert np.linalg.norm(p[0] - start[0]) > 5.0  # the leader flew towards waypoint 1
@@ -404,27 +389,35 @@ def test_reshaped_leader_loss_flies_the_law() -> None:
     (the old shape: every edge error +1.9 m). Single integrators, 20 Hz, 40 s: the pairs close at most at
     max_relative_speed 0.2 m/s, yet stay inside the restarted, shrinking bounds (max bound ratio 0.872,
     no violation) and reach the new shape (|e| < 1 mm)."""
-    from control.law import FormationController
-    from scenario.adapt import control_spec
-
     sc = load_scenario(ROOT / "configs" / "scenario1.yaml")
     start = check_spec(sc).offsets + np.asarray(sc.navigation.start_m)
     r = replan(check_spec(sc), [0], start, leader=0)
     assert r.outcome == "reshaped" and r.vertices == (1, 2, 3, 4)
-    base = control_spec(sc)
-    cs = replace(base, n=r.spec.n, edge_i=r.spec.edges[:, 0].copy(), edge_j=r.spec.edges[:, 1].copy(),
-                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0)
     p = r.take(start)
-    ctl = FormationController(cs)
-    ctl.engage(0.0)
-    first = worst = None
-    for k in range(800):
-        out = ctl.step(k * 0.05, p, None, 0.05)
-        first = np.max(np.abs(out.error_m)) if first is None else first
-        worst = max(worst or 0.0, out.max_bound_ratio)
-        assert out.violations == 0
-        p = p + 0.05 * out.velocity_enu
-    last = float(np.max(np.abs(out.error_m)))
+    first, last, worst, p = _fly_law(sc, r, p, 800)
     print(f"reshaped scenario 1: max |e| {first:.3f} -> {last:.2e} m after 40 s, max bound ratio {worst:.3f}")
     assert first == pytest.approx(1.9, abs=1e-5) and last < 1e-3 and worst < 0.95
     np.testing.assert_allclose(np.linalg.norm(p[1:] - p[0], axis=1), [3.1] * 3, atol=1e-3)
+
+
+def _fly_law(sc, r, p: np.ndarray, steps: int, dt: float = 0.05) -> tuple[float, float, float, np.ndarray]:
+    """The re-planned formation ``r`` of scenario ``sc`` flown by control.law as single integrators from ``p``
+    for ``steps`` ticks, no bound ever broken: the first and last largest |edge error|, the largest bound
+    ratio, and the final positions."""
+    from control.law import FormationController
+    from scenario.adapt import control_spec
+
+    base = control_spec(sc)
+    cs = replace(base, n=r.spec.n, edge_i=r.spec.edges[:, 0].copy(), edge_j=r.spec.edges[:, 1].copy(),
+                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0)
+    ctl = FormationController(cs)
+    ctl.engage(0.0)
+    first = worst = None
+    for k in range(steps):
+        out = ctl.step(k * dt, p, None, dt)
+        first = float(np.max(np.abs(out.error_m))) if first is None else first
+        worst = max(worst or 0.0, out.max_bound_ratio)
+        assert out.violations == 0
+        p = p + dt * out.velocity_enu
+    assert first is not None and worst is not None
+    return first, float(np.max(np.abs(out.error_m))), worst, p
