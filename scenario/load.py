@@ -172,7 +172,7 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
 
     f = r.section(top["formation"], "formation",
                   {"edges", "enclosing_radius_m", "d_low_m", "d_up_m", "rho_inf_m", "lambda_per_s", "k_e",
-                   "feedforward", "upper_bound", "offsets_m"},
+                   "feedforward", "upper_bound", "offsets_m", "successors"},
                   {"edges", "enclosing_radius_m", "d_low_m", "d_up_m", "rho_inf_m", "lambda_per_s", "k_e"})
     edges_raw = f["edges"]
     if not isinstance(edges_raw, list) or not edges_raw:
@@ -199,6 +199,15 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
     offsets = None
     if "offsets_m" in f:
         offsets = r.vectors(f["offsets_m"], "formation.offsets_m", n_from_edges)
+    succ_raw = f.get("successors", [])
+    if (not isinstance(succ_raw, list) or any(isinstance(x, bool) or not isinstance(x, int) for x in succ_raw)):
+        raise r.fail("formation.successors", f"must be a list of vehicle indices, got {succ_raw!r}")
+    bad = [x for x in succ_raw if not 1 <= x < n_from_edges]
+    if bad:
+        raise r.fail("formation.successors", f"names {bad}: successors are follower indices 1..{n_from_edges - 1} "
+                                             "(vehicle 0 is the leader)")
+    if len(set(succ_raw)) != len(succ_raw):
+        raise r.fail("formation.successors", f"lists a vehicle twice: {succ_raw}")
     formation = FormationSpec(
         edges=tuple(edges),
         enclosing_radius_m=r.number(f, "enclosing_radius_m", "formation", positive=True),
@@ -210,6 +219,7 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
         feedforward=r.choice(f, "feedforward", "formation", ("leader", "all"), "all"),
         upper_bound=r.choice(f, "upper_bound", "formation", ("corrected", "as_printed"), "corrected"),
         offsets_m=offsets,
+        successors=tuple(int(x) for x in succ_raw),
     )
 
     nv = r.section(top["navigation"], "navigation",
@@ -318,7 +328,7 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
                     "stale_telemetry_s", "geofence_margin_m", "max_tilt_deg", "tracking_error_xy_m_s",
                     "tracking_error_z_m_s", "max_yaw_rate_rad_s", "tracking_time_s", "max_link_loss",
                     "setpoint_timeout_s", "contact_margin_m", "max_relative_speed_m_s", "max_late_ticks",
-                    "max_tick_late_s", "land_clearance_m"}, set())
+                    "max_tick_late_s", "land_clearance_m", "on_vehicle_loss", "restart_margin_m"}, set())
     safety = Safety(r.number(sf, "warn_bound_ratio", "safety", default=0.8, positive=True),
                     r.number(sf, "hold_bound_ratio", "safety", default=0.9, positive=True),
                     r.number(sf, "land_bound_ratio", "safety", default=0.97, positive=True),
@@ -336,7 +346,9 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
                     r.number(sf, "max_relative_speed_m_s", "safety", default=0.2, positive=True),
                     r.integer(sf, "max_late_ticks", "safety", default=3, minimum=1),
                     r.number(sf, "max_tick_late_s", "safety", default=0.25, positive=True),
-                    r.number(sf, "land_clearance_m", "safety", default=3.0, positive=True))
+                    r.number(sf, "land_clearance_m", "safety", default=3.0, positive=True),
+                    r.choice(sf, "on_vehicle_loss", "safety", ("land_all", "continue"), "land_all"),
+                    r.number(sf, "restart_margin_m", "safety", default=0.1, nonneg=True))
     if not safety.max_tilt_deg < 90:
         raise r.fail("safety.max_tilt_deg", f"must be < 90, got {safety.max_tilt_deg}")
     if not safety.max_link_loss < 1:

@@ -59,6 +59,9 @@ class FormationSpec:
     upper_bound: str  # "corrected" eq. 17 (ERRATA) or "as_printed" (negative at t = 0; refused by check)
     # initial positions relative to the leader's start; None means "best realization"
     offsets_m: tuple[tuple[float, float, float], ...] | None
+    # who leads when the leader is lost (safety.on_vehicle_loss continue): vehicle indices in order, the
+    # first remaining one leads; empty: the remaining follower closest to the lost leader's last position
+    successors: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,12 @@ class Safety:
     max_late_ticks: int = 3  # this many control ticks in a row that each skipped one: hold
     max_tick_late_s: float = 0.25  # a control tick later than this (vehicle seconds) means hold
     land_clearance_m: float = 3.0  # before landing, the others hold this far (horizontally) from a lost/faulty one
+    # what a lost vehicle (silent, motor loss, mode switch, tilt, degraded link) does to the mission:
+    # "land_all" holds and lands every vehicle; "continue" isolates it and re-plans over the rest (gcs.replanning)
+    on_vehicle_loss: str = "land_all"
+    # continue: restarted PPC bounds must contain every current edge error by this much on top of the
+    # position uncertainty u (metres), else the re-planned formation does not start (and all land)
+    restart_margin_m: float = 0.1
 
 
 @dataclass(frozen=True)
