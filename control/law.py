@@ -45,6 +45,10 @@ class ControlSpec:
     leader: int = 0
     # any two vehicles' commands differ by at most this (m/s); None or inf: no limit
     max_relative_speed: float | None = None
+    # the leader navigates to waypoint - goal_offset: the centroid's offset from the leader, so that the
+    # centroid (section 4.2's waypoint rule) reaches the waypoint when the leader is not at the centroid
+    # (a formation re-planned after a loss, issue 15); None: to the waypoint itself
+    goal_offset: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.feedforward not in FEEDFORWARD_MODES:
@@ -107,6 +111,16 @@ class FormationController:
         self._command = np.zeros(3)
         self._reached = [None] * len(self.spec.waypoints)
 
+    def resume(self, t_s: float, goal: int, reached: list[float | None]) -> None:
+        """Engage at ``t_s`` (a new t = 0 of eq. 16-17) keeping the mission's waypoint progress: after a
+        re-plan (issue 15) the formation goes on from waypoint ``goal`` with ``reached`` carried over."""
+        if not 0 <= goal <= len(self.spec.waypoints) or len(reached) != len(self.spec.waypoints):
+            raise ValueError(f"goal {goal} / {len(reached)} reached times do not fit "
+                             f"{len(self.spec.waypoints)} waypoints")
+        self.engage(t_s)
+        self._goal = int(goal)
+        self._reached = list(reached)
+
     @property
     def engaged(self) -> bool:
         return self._t0 is not None
@@ -142,6 +156,8 @@ class FormationController:
             self._reached[self._goal] = t
             self._goal += 1
         goal = s.waypoints[min(self._goal, n_wp - 1)]
+        if s.goal_offset is not None:
+            goal = goal - s.goal_offset
 
         p_l = p[s.leader]
         if s.normalize:

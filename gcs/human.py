@@ -1,6 +1,8 @@
 """Human input from MANUAL_CONTROL (a joystick through QGroundControl or a scripted sender).
 
-Accepted only when the packet's ``target`` is the leader's system id (or 0 = broadcast) and its
+Accepted only when the packet's ``target`` is the leader's system id (or 0 = broadcast; after the
+leader was lost and another elected, :meth:`HumanInput.new_leader`, the old leaders' ids too, so the
+operator's joystick keeps working without being re-addressed) and its
 sender system id is in the allow-list (default: 255, as ArduPilot's MAV_GCS_SYSID). QGroundControl
 conventions: x forward, y right, r yaw in -1000..1000 and z thrust in 0..1000 with 500 neutral;
 each axis is divided by 1000 (z: (z - 500) / 500), a deadband is removed (and the rest rescaled so
@@ -37,6 +39,7 @@ class HumanInput:
         if frame not in ("heading", "world"):
             raise ValueError(f"human frame must be heading or world, got {frame!r}")
         self.leader_sysid = leader_sysid
+        self.targets = {0, leader_sysid}  # MANUAL_CONTROL target ids steering the leader
         self.max_speed_m_s = max_speed_m_s
         self.frame = frame
         self.timeout_s = timeout_s
@@ -59,7 +62,7 @@ class HumanInput:
         if msg.get_srcSystem() not in self.allowed_senders:
             self.rejected_sender += 1
             return False
-        if msg.target not in (0, self.leader_sysid):
+        if msg.target not in self.targets:
             self.rejected_target += 1
             return False
         if not (-1000 <= msg.x <= 1000 and -1000 <= msg.y <= 1000 and 0 <= msg.z <= 1000
@@ -76,6 +79,12 @@ class HumanInput:
         self.accepted += 1
         self.last_source = source
         return True
+
+    def new_leader(self, sysid: int) -> None:
+        """Another vehicle leads (the leader was lost): it takes the human input; packets addressed to
+        the old leader still steer, so the operator's joystick keeps working."""
+        self.leader_sysid = sysid
+        self.targets.add(sysid)
 
     def active(self, wall_s: float | None = None) -> bool:
         now = time.monotonic() if wall_s is None else wall_s

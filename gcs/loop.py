@@ -73,16 +73,19 @@ def saturate(v: np.ndarray, limit: float) -> np.ndarray:
     return v * np.minimum(1.0, limit / np.maximum(speed, 1e-12))
 
 
-def separate(targets: np.ndarray, min_distance_m: float, movable: np.ndarray, iterations: int = 50) -> np.ndarray:
+def separate(targets: np.ndarray, min_distance_m: float, movable: np.ndarray, iterations: int = 50,
+             horizontal: bool = False) -> np.ndarray:
     """Hold targets pushed apart until every pair is at least ``min_distance_m`` apart (a pair with a
     vehicle that cannot be moved: only the other one moves); (n, 3) in, (n, 3) out, horizontal pushes
-    only (a faulty vehicle falls: the space below it is not a way out)."""
+    only (a faulty vehicle falls: the space below it is not a way out). ``horizontal``: the distance is
+    measured horizontally too: targets the vehicles will come down from vertically (two vehicles stacked
+    2 m apart in height collide when both land)."""
     out = np.array(targets, dtype=float)
     mov = np.asarray(movable, dtype=bool)
     a, b = np.triu_indices(len(out), 1)
     for _ in range(iterations):
         d = out[a] - out[b]
-        dist = np.linalg.norm(d, axis=1)
+        dist = np.linalg.norm(d[:, :2] if horizontal else d, axis=1)
         close = (dist < min_distance_m) & (mov[a] | mov[b])
         if not close.any():
             break

@@ -37,25 +37,30 @@ import math
 import signal
 import time
 from collections import deque
+from collections.abc import Collection
 from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
 import numpy as np
 
+from control.checks import CheckSpec
 from control.frames import world_to_heading_frd
 from control.law import ControlOutput, FormationController
+from control.ppc import distance_uncertainty
+from control.replan import replan, restart_check
 from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, velocity_payloads, wait_until
 from gcs.commands import CommandError
 from gcs.links import send_payload_rows
 from gcs.loop import Pacer, goto_velocity, saturate, separate
+from gcs.replanning import isolation_offset, keep_out_radius, lost_vehicle_spheres, segment_record
 from gcs.setpoint_timeout import SetpointTimeoutError, SetpointTimeouts
 from gcs.station import GroundStation, StartupError
 from gcs.status import StatusLine
 from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
 from rundir import SUMMARY_JSON, TRAJECTORY, RunDirWriter, load_trajectory, summarize, write_summary
-from scenario.adapt import figure_spec
+from scenario.adapt import check_spec, figure_spec, replanned_control_spec
 from scenario.model import Scenario
 
 log = logging.getLogger("gcs.mission")
@@ -80,6 +85,7 @@ class Phase(enum.Enum):
     CHECK = "check"
     ENGAGED = "engaged"
     HOLD_LAST = "hold-last"
+    ISOLATE = "isolate"  # on_vehicle_loss continue: holding clear of a lost vehicle, re-planning
     ABORT_HOLD = "abort-hold"
     LAND = "land"
     DISARM = "disarm"
@@ -209,6 +215,19 @@ class Mission:
         self._off_what: list[str] = []
         self.setpoint_timeouts = SetpointTimeouts(scenario.safety.setpoint_timeout_s, self.opt.keep_setpoint_timeout,
                                                   self.event)
+        # on_vehicle_loss continue (issue 15): who flies the formation (original indices, its leader first),
+        # who gets setpoints, which lost vehicles are confirmed down, and the formation's segments
+        self.active: list[int] = []
+        self.commanded: set[int] = set()
+        self.down: set[int] = set()
+        self.formation_spec: CheckSpec | None = None
+        self.segments: list[dict[str, Any]] = []
+        self.losses: list[dict[str, Any]] = []
+        self.recovering = False
+        self.move_targets: np.ndarray | None = None  # stream "move": the isolation translation's targets
+        self._seg_t0 = 0.0  # mission time of the current segment's t = 0
+        self._restart_pending = False
+        self._fly_on_task: asyncio.Task | None = None
 
     # -- logging ------------------------------------------------------------------------------
     def mission_time(self) -> float | None:
@@ -288,6 +307,8 @@ class Mission:
                 return ExitCode.INTERRUPTED if self.interrupted else ExitCode.STARTUP
             stop.cancel()
             self.vehicles = disc.result()
+            self.active = list(range(len(self.vehicles)))
+            self.commanded = set(self.active)
             self._off_since = [None] * len(self.vehicles)
             self._off_what = [""] * len(self.vehicles)
             if self.opt.lockstep:
@@ -508,6 +529,10 @@ class Mission:
         # t = 0 of rho(t) is the first tick that flies the formation (_tick sets t_engage), not a tick
         # planned here: a tick skipped under load would otherwise start the run late
         self.ctrl.engage(0.0)
+        self.formation_spec = check_spec(sc)
+        edges0 = np.stack([self.ctrl.spec.edge_i, self.ctrl.spec.edge_j], 1)
+        self.segments = [segment_record(0, 0.0, self.active, edges0, self.formation_spec.d_star, sc, "initial", [],
+                                        "the scenario's formation")]
         self.stream_mode = "formation"
         self._enter(Phase.ENGAGED, f"formation engaged (its next tick is t = 0 of rho(t)); feed-forward "
                                    f"{sc.formation.feedforward}; {len(self.waypoints_reached)} waypoints")
@@ -535,6 +560,9 @@ class Mission:
 
     async def _safe_down(self, level: Level, reason: str) -> bool:
         vs, ads = self.vehicles, self.adapters
+        if self._fly_on_task is not None and not self._fly_on_task.done():
+            self._fly_on_task.cancel()  # a re-plan in progress must not resume the formation any more
+            self.recovering = False
         airborne = [(v, a) for v, a in zip(vs, ads, strict=True) if v.armed]
         self.supervise = False
         if not airborne:
@@ -612,6 +640,275 @@ class Mission:
         self.event(f"vehicle(s) {down} down; landing the others" if down else
                    f"vehicle(s) {ids} not confirmed down within {timeout:.0f} s; landing the others anyway")
 
+    # -- on_vehicle_loss continue: isolate, re-plan, restart, resume (issue 15) ----------------------
+    def _begin_fly_on(self, reasons: str, declared: set[int], about: list[set[int]]) -> None:
+        """The supervisor holds for reasons each ``about`` some vehicles (``declared``: those it says are
+        lost): hold as for an abort; then, if lost vehicles explain every reason, fly on without them."""
+        if self.recovering:
+            return
+        self.recovering = True
+        self.event(f"vehicle loss: {reasons}; safety.on_vehicle_loss continue: hold, isolate, re-plan")
+        self.hold_positions = self.positions()
+        self.t_hold = self.vehicles[0].clock.now_s()
+        self._escort = self._plan_escort()
+        self.stream_mode = "hold"
+        # the re-plan takes a second or two (one to four formation checks): start it now for the vehicles that
+        # look lost, in a thread, so that the hold is not lengthened by it when they are the ones
+        ages = self.position_ages()
+        suspects = frozenset(declared | {k for k in self.active if ages[k] > LATE_POSITION_S})
+        self._early_plan = (suspects, self._start_replan(suspects)) if suspects else None
+        self._fly_on_task = asyncio.create_task(self._fly_on(reasons, declared, about), name="fly-on")
+
+    _early_plan: tuple[frozenset[int], asyncio.Future] | None = None
+
+    def _start_replan(self, lost: Collection[int]) -> asyncio.Future:
+        """control.replan.replan of the current formation without ``lost`` (original indices), in a thread."""
+        spec = self.formation_spec
+        assert spec is not None
+        act = self.active
+        local_lost = [act.index(k) for k in lost]
+        p_local = self.positions()[act]
+        successors = [act.index(k) for k in self.scenario.formation.successors if k in act]
+        return asyncio.ensure_future(asyncio.to_thread(replan, spec, local_lost, p_local, 0, successors))
+
+    async def _fly_on(self, reasons: str, declared: set[int], about: list[set[int]]) -> None:
+        try:
+            await self._fly_on_steps(reasons, declared, about)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure of the re-plan lands everyone
+            log.exception("re-plan failed")
+            self.flag_abort(Level.HOLD, f"re-plan after the loss failed: {type(exc).__name__}: {exc}")
+        finally:
+            self.recovering = False
+
+    def _lost_now(self, declared: set[int]) -> dict[int, str]:
+        """Flying vehicles that are lost after the hold, with why: silent, out of the offboard mode, unable
+        to fly (tilt, off its command), a degraded link, or declared lost by the supervisor."""
+        sf = self.scenario.safety
+        ages = self.position_ages()
+        out: dict[int, str] = {}
+        for k in self.active:
+            v, a = self.vehicles[k], self.adapters[k]
+            if ages[k] > sf.stale_telemetry_s / 2:
+                out[k] = f"silent ({ages[k]:.1f} s without a position)"
+            elif k in self.faulty:
+                out[k] = "cannot fly (tilted or off its command)"
+            elif not a.in_offboard(v):
+                out[k] = f"left the offboard mode (now {a.mode_name(v)})"
+            elif v.recent_loss > sf.max_link_loss:
+                out[k] = f"link degraded ({100 * v.recent_loss:.0f} % loss)"
+            elif k in declared:
+                out[k] = "declared lost by the supervisor"
+        return out
+
+    async def _fly_on_steps(self, reasons: str, declared: set[int], about: list[set[int]]) -> None:
+        sc, sf = self.scenario, self.scenario.safety
+        vs = self.vehicles
+        hold_s = self.opt.hold_before_land_s
+        self._enter(Phase.ISOLATE, f"{reasons}: holding {hold_s:g} s, then isolating the lost vehicle(s)")
+        await self.sleep_vehicle(hold_s)
+        if self.abort is not None:
+            return
+        lost = self._lost_now(declared)
+        if not lost or not all(c & set(lost) for c in about):
+            self.flag_abort(Level.HOLD, f"{reasons}; " + (
+                f"the vehicles lost after the {hold_s:g} s hold ({sorted(vs[k].sysid for k in lost)}) do not explain "
+                "every reason" if lost else f"no vehicle found lost after the {hold_s:g} s hold"))
+            return
+        t_loss = self.mission_time()
+        for k, why in sorted(lost.items()):
+            self.losses.append({"id": k, "sysid": vs[k].sysid, "t_s": t_loss, "reason": why, "landed_t_s": None})
+        remaining = [k for k in self.active if k not in lost]
+        self.event(f"lost: {', '.join(f'vehicle {vs[k].sysid} {why}' for k, why in sorted(lost.items()))}; "
+                   f"{len(remaining)} remain {[vs[k].sysid for k in remaining]}")
+        if len(remaining) < 2:
+            self.flag_abort(Level.HOLD, f"{len(remaining)} vehicle(s) left after losing "
+                                        f"{sorted(vs[k].sysid for k in lost)}: no formation to fly, landing")
+            return
+        # isolate: LAND (then disarm) every lost vehicle whose link still takes commands; the others hold
+        # clear of it (hold targets), a silent one is escorted until its own setpoint timeout stops it
+        heard = [k for k in lost if not lost[k].startswith("silent")]
+        self.faulty |= set(heard)
+        for k in lost:
+            if k not in self.lost:
+                self.lost[k] = self._predict_lost(k)
+        for k in heard:
+            self.commanded.discard(k)
+        landings = [asyncio.create_task(self._land_lost(k)) for k in heard]
+        if self._escort is not None:
+            await wait_until(vs[0], lambda: self._escort is None,
+                             BRAKE_MAX_S + 2 * max(self.setpoint_timeout_s(vs[k].sysid) for k in lost) + 5.0,
+                             "the escort of the silent vehicle(s)")
+        for k in lost:
+            self.commanded.discard(k)
+        self.hold_positions = self.positions()
+        if landings:
+            await asyncio.gather(*landings)
+        if self.abort is not None:
+            return
+        # re-plan over the rest (pure math, in a thread), started during the hold if these were the suspects
+        act = self.active
+        t0 = time.monotonic()
+        early, self._early_plan = self._early_plan, None
+        if early is not None and early[0] == frozenset(lost):
+            plan = await early[1]
+            how = "started during the hold"
+        else:
+            if early is not None:
+                early[1].cancel()
+            plan = await self._start_replan(lost)
+            how = "after the hold"
+        took = time.monotonic() - t0
+        vertices = [act[v] for v in plan.vertices]
+        failed = [f"{f.name}: {f.detail}" for f in plan.failed]
+        if not plan.ok or plan.spec is None:
+            self.flag_abort(Level.HOLD, "re-plan: cannot fly on with " f"{[vs[k].sysid for k in remaining]}: "
+                            + "; ".join(list(plan.reasons) + failed))
+            return
+        if self.abort is not None:
+            return
+        edges_orig = [[vertices[i], vertices[j]] for i, j in np.asarray(plan.spec.edges, dtype=int).tolist()]
+        verdicts = {v: sum(f.severity == v for f in plan.findings) for v in ("pass", "warn", "fail")}
+        checks = ", ".join(f"{f.name} {f.severity}" for f in plan.findings)
+        self.event(f"re-plan ({how}, waited {took:.2f} s): {plan.outcome}, graph {plan.graph} over vehicles "
+                   f"{[vs[k].sysid for k in vertices]}, leader {vs[vertices[0]].sysid} ({plan.leader_rule}); "
+                   f"edges {edges_orig} d* {np.round(plan.spec.d_star, 3).tolist()}; formation check on the new graph: "
+                   f"{verdicts['pass']} pass, {verdicts['warn']} warn, {verdicts['fail']} fail ({checks})"
+                   + (f"; {plan.reshape.detail}" if plan.reshape is not None else ""))
+        # the lost vehicles not confirmed down are obstacles: spheres of the leader's configuration space keep
+        # every vehicle of the translating formation clear of them (gcs.replanning); first the leader must be
+        # outside those spheres
+        keep_out = max(keep_out_radius(sc), sf.min_pair_distance_m)
+        u = distance_uncertainty(sc.vehicles.position_sigma_m)
+        slack = max(sc.formation.rho_inf_m - u, 0.0)  # how far the law lets a follower's distances err
+        avoid = self._avoid_points(self.positions())
+        lost_pts = np.array([avoid[k] for k in sorted(avoid)], dtype=float).reshape(-1, 3)
+        p = self.positions()
+        now_offsets = p[vertices] - p[vertices[0]]
+        shapes = [now_offsets]
+        if plan.reshape is not None:  # the shape it converges to: scaled about the new leader, or re-solved
+            shapes.append(now_offsets * plan.reshape.scale if plan.reshape.scale is not None
+                          else np.asarray(plan.reshape.offsets))
+        spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack)
+        ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, goal_offset=shapes[-1].mean(axis=0))
+        if len(lost_pts):
+            self.event(f"obstacles: lost vehicle(s) {[vs[k].sysid for k in sorted(avoid)]} at "
+                       f"{np.round(lost_pts, 2).tolist()}, keep-out {keep_out:.2f} m (min_pair_distance_m, or contact "
+                       f"distance + u + contact margin if larger); {len(spheres[1])} spheres for the leader's "
+                       f"navigation function (slack {slack:.2f} m)")
+            goal_k = next((k for k, x in enumerate(self.waypoints_reached) if x is None),
+                          len(self.waypoints_reached) - 1)
+            w = sc.workspace
+            iso = isolation_offset(p[vertices], 0, lost_pts, spheres, np.asarray(sc.navigation.waypoints_m[goal_k]),
+                                   ctl_spec.world, keep_out,
+                                   (np.asarray(w.center_m), w.radius_m - sf.geofence_margin_m,
+                                    w.floor_z_m + sf.geofence_margin_m))
+            if iso is None:
+                self.flag_abort(Level.HOLD, "re-plan: no straight move takes the remaining formation clear of the "
+                                            "lost vehicle(s) inside the workspace: landing")
+                return
+            if float(np.linalg.norm(iso.delta_m)) > 0:
+                self.event(f"isolation: {iso.detail}")
+                targets = p.copy()
+                targets[vertices] = p[vertices] + iso.delta_m
+                self.move_targets = targets
+                self.stream_mode = "move"
+                tol = self.scenario.gcs.hover_tolerance_m
+                await wait_until(vs[vertices[0]], lambda: bool(np.all(np.linalg.norm(
+                    self.positions()[vertices] - targets[vertices], axis=1) <= tol)),
+                    float(np.linalg.norm(iso.delta_m)) / self.opt.hover_speed_m_s * 2 + 10.0, "the isolation move")
+                if self.abort is not None:
+                    return
+        # restart the bounds at the current errors: rho(0) must contain each of them with a margin; a
+        # re-shaped formation whose current errors are outside first flies to its new shape
+        rc = restart_check(plan.spec, self.positions()[vertices], u + sf.restart_margin_m)
+        if not rc.ok and len(shapes) > 1:
+            self.event(f"restart check before the re-shape: {rc.detail}; flying to the new shape first")
+            if not await self._move_to_shape(vertices, shapes[-1], lost_pts, keep_out):
+                return
+            rc = restart_check(plan.spec, self.positions()[vertices], u + sf.restart_margin_m)
+        self.event(f"restart check (margin u {u:.3f} + safety.restart_margin_m {sf.restart_margin_m:g} m): {rc.detail}")
+        if not rc.ok:
+            self.flag_abort(Level.HOLD, f"re-plan: the restarted bounds do not contain the current errors: {rc.detail}")
+            return
+        old_leader = act[0]
+        self.ctrl = FormationController(ctl_spec)
+        self.formation_spec = plan.spec
+        self.active = vertices
+        self.commanded = set(vertices)
+        if vertices[0] != old_leader:
+            self.event(f"leader: vehicle {vs[vertices[0]].sysid} leads now ({plan.leader_rule}); MANUAL_CONTROL "
+                       f"addressed to {vs[vertices[0]].sysid}, to 0 or to the old leader {vs[old_leader].sysid} "
+                       "steers it")
+            if self.human is not None:
+                self.human.new_leader(vs[vertices[0]].sysid)
+        now = self.mission_time() or 0.0
+        self.segments[-1]["t_end_s"] = now
+        self.segments.append(segment_record(len(self.segments), now, vertices, plan.spec.edges, plan.spec.d_star, sc,
+                                            str(plan.outcome), sorted(set(self.segments[-1]["lost"]) | set(lost)),
+                                            f"lost {sorted(vs[k].sysid for k in lost)}: {plan.leader_rule}"))
+        self._restart_pending = True
+        self.move_targets = None
+        self.stream_mode = "formation"
+        self.supervise = True
+        self._enter(Phase.ENGAGED, f"flying on with {len(vertices)} vehicles {[vs[k].sysid for k in vertices]} "
+                                   f"(segment {len(self.segments) - 1}; its bounds restart at its first tick)")
+
+    async def _move_to_shape(self, vertices: list[int], offsets: np.ndarray, lost_pts: np.ndarray,
+                             keep_out: float) -> bool:
+        """Fly the remaining vehicles straight to ``offsets`` about the new leader (which holds), checking
+        first that the straight, simultaneous paths keep every pair min_pair_distance_m apart and every
+        vehicle keep_out from the lost ones. False (and an abort) when they would not."""
+        sf = self.scenario.safety
+        p = self.positions()
+        start = p[vertices]
+        goal = start[0] + np.asarray(offsets, dtype=float)
+        s = np.linspace(0.0, 1.0, 41)[:, None, None]
+        path = start + s * (goal - start)  # (S, m, 3)
+        m = len(vertices)
+        a, b = np.triu_indices(m, 1)
+        pair = float(np.linalg.norm(path[:, a] - path[:, b], axis=-1).min()) if m > 1 else math.inf
+        near = (float(np.linalg.norm(path[:, :, None, :] - lost_pts[None, None], axis=-1).min())
+                if len(lost_pts) else math.inf)
+        if pair < sf.min_pair_distance_m or near < keep_out:
+            self.flag_abort(Level.HOLD, f"re-plan: the straight move to the new shape would bring vehicles "
+                                        f"{pair:.2f} m from each other or {near:.2f} m from a lost one (limits "
+                                        f"{sf.min_pair_distance_m:g} / {keep_out:.2f} m): landing")
+            return False
+        targets = p.copy()
+        targets[vertices] = goal
+        self.move_targets = targets
+        self.stream_mode = "move"
+        tol = self.scenario.gcs.hover_tolerance_m
+        dist = float(np.linalg.norm(goal - start, axis=1).max())
+        self.event(f"re-shape move: up to {dist:.2f} m (closest pair {pair:.2f} m, closest to a lost vehicle "
+                   f"{near:.2f} m on the way)")
+        await wait_until(self.vehicles[vertices[0]], lambda: bool(np.all(np.linalg.norm(
+            self.positions()[vertices] - targets[vertices], axis=1) <= tol)),
+            dist / self.opt.hover_speed_m_s * 2 + 10.0, "the re-shape move")
+        return self.abort is None
+
+    async def _land_lost(self, k: int) -> None:
+        """LAND a lost vehicle that still hears us, then disarm it once it is down (both best effort: a
+        refusal is logged; the vehicle stays an obstacle until it is confirmed down)."""
+        v, a = self.vehicles[k], self.adapters[k]
+        try:
+            await a.land(v)
+            self.event(f"vehicle {v.sysid} (lost): LAND accepted")
+            timeout = (v.relative_alt_m or 0.0) / self.opt.land_speed_m_s + 20.0
+            await wait_until(v, partial(self._landed, v), timeout, "landed")
+            if v.armed:
+                await a.disarm(v)
+            self.down.add(k)
+            t = self.mission_time()
+            for rec in self.losses:
+                if rec["id"] == k and rec["landed_t_s"] is None:
+                    rec["landed_t_s"] = t
+            self.event(f"vehicle {v.sysid} (lost): landed and disarmed; no longer an obstacle")
+        except (CommandError, VehicleTimeoutError) as exc:
+            self.event(f"vehicle {v.sysid} (lost): not confirmed down ({exc}); it stays an obstacle")
+
     # -- a lost vehicle is a moving obstacle ------------------------------------------------------
     _escort: Escort | None = None
 
@@ -652,8 +949,9 @@ class Mission:
         """
         ages = self.position_ages()
         lost = [k for k, a in enumerate(ages) if a > LATE_POSITION_S and k not in self.faulty and k not in self.lost
+                and k in self.commanded
                 and (reported_before is None or self.vehicles[k].position_t_s < reported_before)]
-        if not lost or len(lost) + len(self.lost) >= len(self.vehicles):
+        if not lost or len(lost) >= len(self.commanded):
             return None
         for j in lost:
             self.lost[j] = self._predict_lost(j)
@@ -674,12 +972,13 @@ class Mission:
         if t < e.t_stop:
             targets = e.start + e.velocity * (t - e.t_start)
             v = np.tile(e.velocity, (n, 1))
-            ok = [i for i in range(n) if i not in e.lost and np.all(np.isfinite(p[i]))]
+            ok = [i for i in range(n) if i not in e.lost and i in self.commanded and np.all(np.isfinite(p[i]))]
             v[ok] += saturate(self.opt.hover_gain_per_s * (targets[ok] - p[ok]), 0.5)
             return v
         # braking: a plain 0 for everyone (their autopilots shape the stop as the lost one's does); then
         # hold where each stopped, clear of the lost one
-        speeds = np.array([np.linalg.norm(self.vehicles[i].velocity_enu) for i in range(n) if i not in e.lost])
+        speeds = np.array([np.linalg.norm(self.vehicles[i].velocity_enu) for i in range(n)
+                           if i not in e.lost and i in self.commanded])
         if t < e.t_stop + BRAKE_MAX_S and (not len(speeds) or speeds.max() > BRAKE_DONE_M_S):
             return np.zeros((n, 3))
         self.event(f"vehicle {self.vehicles[e.lost_vehicle].sysid}'s predicted stop passed: holding where stopped "
@@ -693,9 +992,9 @@ class Mission:
         """Where the vehicles the others must keep clear of are: a faulty one where it is, a lost one
         where it is when we hear it again, else where it is predicted to stop."""
         ages = self.position_ages() if self.lost else []
-        out = {f: p[f] for f in self.faulty if np.all(np.isfinite(p[f]))}
+        out = {f: p[f] for f in self.faulty if np.all(np.isfinite(p[f])) and f not in self.down}
         for k, pred in self.lost.items():
-            if k not in out:
+            if k not in out and k not in self.down:
                 fresh = ages[k] <= LATE_POSITION_S and np.all(np.isfinite(p[k]))
                 out[k] = p[k] if fresh else pred.stop_enu
         return out
@@ -721,7 +1020,8 @@ class Mission:
                     d, n = (d, n) if n > 1e-6 else (np.array([1.0, 0.0]), 1.0)
                 out[k, :2] = pf[:2] + d / n * clear
         movable = np.array([k not in avoid for k in range(len(out))])
-        return separate(out, self.scenario.formation.d_low_m, movable)
+        # horizontally: from these targets the vehicles come down vertically
+        return separate(out, self.scenario.formation.d_low_m, movable, horizontal=True)
 
     async def _clear_of_lost_before_landing(self) -> None:
         """The others come down vertically: with a lost vehicle possibly hovering where it stopped, they
@@ -807,31 +1107,54 @@ class Mission:
         mode = self.stream_mode
         out: ControlOutput | None = None
         v_enu: np.ndarray | None = None
-        if not np.all(np.isfinite(p)) or not np.all(np.isfinite(yaws)):
+        everyone = len(self.commanded) == len(vs)
+        cmd = slice(None) if everyone else sorted(self.commanded)
+        if not np.all(np.isfinite(p[cmd])) or not np.all(np.isfinite(yaws[cmd])):
             mode = None  # cannot command without every position and heading (the supervisor acts)
         if mode == "formation" and self.t_engage is None:
             self.t_engage = t
         if mode == "formation" and self.t_engage is not None:
             tm = t - self.t_engage
-            u = self.human.velocity_enu(vs[0].yaw_ned_rad) if self.human is not None else np.zeros(3)
-            out = self.ctrl.step(tm, p, u, dt)
+            act = self.active
+            if self._restart_pending:  # t = 0 of the re-planned formation's bounds is its first tick
+                self._restart_pending = False
+                self._seg_t0 = tm
+                self.segments[-1]["t0_s"] = tm
+                goal = next((k for k, x in enumerate(self.waypoints_reached) if x is None), len(self.waypoints_reached))
+                self.ctrl.resume(tm, goal, list(self.waypoints_reached))
+                self.event(f"re-planned formation engaged: t = 0 of its bounds at mission t = {tm:.2f} s, "
+                           f"from waypoint {min(goal + 1, len(self.waypoints_reached))}")
+            u = self.human.velocity_enu(vs[act[0]].yaw_ned_rad) if self.human is not None else np.zeros(3)
+            out = self.ctrl.step(tm, p if everyone else p[act], u, dt)
             self.last_out = out
             self.max_bound_ratio = max(self.max_bound_ratio, out.max_bound_ratio)
             for k, (old, new) in enumerate(zip(self.waypoints_reached, out.waypoints_reached_s, strict=True)):
                 if old is None and new is not None:
-                    self.waypoints_reached[k] = new
+                    self.waypoints_reached[k] = new = new + self._seg_t0  # the law's clock counts from the segment
                     self.event(f"waypoint {k + 1}/{len(self.waypoints_reached)} reached at t = {new:.2f} s")
             if out.mission_complete and self.complete_t is None:
                 self.complete_t = tm
             if self.human is not None and self.human.active():
                 self.human_input_s += dt
-            v_enu = out.velocity_enu
+            if everyone:
+                v_enu = out.velocity_enu
+                ei, ej = out.edge_i, out.edge_j
+            else:
+                v_enu = np.zeros((len(vs), 3))
+                v_enu[act] = out.velocity_enu
+                ia = np.asarray(act)
+                ei, ej = ia[out.edge_i], ia[out.edge_j]
             if self.run_dir is not None and self._log_trajectory:
-                self.run_dir.edges(tm, out.edge_i, out.edge_j, out.distance_m, out.error_m, out.rho_low_m, out.rho_up_m)
+                self.run_dir.edges(tm, ei, ej, out.distance_m, out.error_m, out.rho_low_m, out.rho_up_m)
                 self.run_dir.commands(tm, v_enu, u, out.human_weight)
+        elif mode == "move" and self.move_targets is not None:
+            v_enu = np.zeros((len(vs), 3))
+            v_enu[cmd] = goto_velocity(p[cmd], self.move_targets[cmd], self.opt.hover_gain_per_s,
+                                       self.opt.hover_speed_m_s)
         elif mode == "hover" and self.hover_targets is not None:
             v_enu = goto_velocity(p, self.hover_targets, self.opt.hover_gain_per_s, self.opt.hover_speed_m_s)
-        elif mode == "hold" and self._escort is None and self.t_hold is not None and self.abort is not None and (
+        elif mode == "hold" and self._escort is None and self.t_hold is not None and (
+                self.abort is not None or self.recovering) and (
                 escort := self._plan_escort(reported_before=self.t_hold)) is not None:
             self._escort = escort  # went quiet during the hold, last heard before it: it may fly a formation setpoint
             v_enu = self._escort_velocity(t, p)
@@ -842,16 +1165,18 @@ class Mission:
                                   self.opt.hover_speed_m_s)
         if v_enu is not None:
             self._record_commands(t, v_enu)
-            frd = world_to_heading_frd(v_enu, yaws)
-            stamps_ms = np.array([int(v.clock.now_s() * 1000) for v in vs], dtype=np.int64)
-            send_payload_rows([v.link for v in vs], SETPOINT_MSG_ID,  # type: ignore[misc]  # Links, seen as senders
-                              velocity_payloads(vs, self.adapters, frd, stamps_ms), [v.sysid for v in vs])
+            to = vs if everyone else [vs[k] for k in cmd]  # type: ignore[union-attr]
+            frd = world_to_heading_frd(v_enu if everyone else v_enu[cmd], yaws if everyone else yaws[cmd])
+            stamps_ms = np.array([int(v.clock.now_s() * 1000) for v in to], dtype=np.int64)
+            ads = self.adapters if everyone else [self.adapters[k] for k in cmd]  # type: ignore[union-attr]
+            send_payload_rows([v.link for v in to], SETPOINT_MSG_ID,  # type: ignore[misc]  # Links, seen as senders
+                              velocity_payloads(to, ads, frd, stamps_ms), [v.sysid for v in to])
         elif self.opt.lockstep:
             self._lockstep_keepalive()
         self._log_row(t, p)
         if self.supervise:
             self._supervise(p, out)
-        elif mode == "hold" and self.abort is not None:
+        elif mode in ("hold", "move") and (self.abort is not None or self.recovering):
             self._watch_faulty()
 
     TRACK_WINDOW_S = 1.0  # a vehicle follows its command if it matches any command of this last window
@@ -903,7 +1228,7 @@ class Mission:
         # only vehicles we hear and command: a silent one's stale velocity, or one a pilot took over,
         # does not follow our hold for reasons of its own
         new = {k for k, (v, a, tr, age) in enumerate(zip(self.vehicles, self.adapters, track, ages, strict=True))
-               if k not in self.faulty and age <= sf.stale_telemetry_s / 2 and a.in_offboard(v)
+               if k not in self.faulty and k in self.commanded and age <= sf.stale_telemetry_s / 2 and a.in_offboard(v)
                and (v.tilt_rad > np.radians(sf.max_tilt_deg) or tr[0] >= sf.tracking_time_s)}
         if new:
             self.faulty |= new
@@ -913,9 +1238,14 @@ class Mission:
     def _supervise(self, p: np.ndarray, out: ControlOutput | None) -> None:
         ages = self.position_ages()
         track = self._tracking(self.vehicles[0].clock.now_s())
-        health = [VehicleHealth(v.sysid, age, a.in_offboard(v), a.mode_name(v), v.tilt_rad, tr[0], tr[1],
-                                v.recent_loss)
-                  for v, a, age, tr in zip(self.vehicles, self.adapters, ages, track, strict=True)]
+        act = self.active  # (all, unless on_vehicle_loss continue has dropped lost ones)
+        health = [VehicleHealth(self.vehicles[k].sysid, ages[k], self.adapters[k].in_offboard(self.vehicles[k]),
+                                self.adapters[k].mode_name(self.vehicles[k]), self.vehicles[k].tilt_rad, track[k][0],
+                                track[k][1], self.vehicles[k].recent_loss) for k in act]
+        if len(act) != len(self.vehicles):
+            p = p[act]
+            if self._near_lost(p):
+                return
         worst = None
         ratio = None
         if out is not None:
@@ -926,14 +1256,34 @@ class Mission:
         d = self.supervisor.check(pf, health, ratio, worst, check_modes=self.check_modes)
         if d.level >= Level.HOLD:
             sf = self.scenario.safety
-            self.faulty |= {k for k, h in enumerate(health) if h.tilt_rad > np.radians(sf.max_tilt_deg)
+            self.faulty |= {act[k] for k, h in enumerate(health) if h.tilt_rad > np.radians(sf.max_tilt_deg)
                             or h.not_following_s >= sf.tracking_time_s}
         if d.level == Level.WARN:
             for r in d.reasons:
                 self.event(f"warning: {r}")
         elif d.level >= Level.HOLD:
             self.supervise = False
-            self.flag_abort(d.level, "; ".join(d.reasons))
+            if self.scenario.safety.on_vehicle_loss == "continue" and d.about_vehicles():
+                self._begin_fly_on("; ".join(d.reasons), {act[k] for k in d.lost()},
+                                   [{act[k] for k in c} for c in d.culprits])
+            else:
+                self.flag_abort(d.level, "; ".join(d.reasons))
+
+    def _near_lost(self, p_active: np.ndarray) -> bool:
+        """A flying vehicle closer than the contact distance + u + contact margin to a lost one that is not
+        down: hold, land (the navigation function's spheres keep it min_pair_distance_m + slack away)."""
+        avoid = self._avoid_points(self.positions())
+        limit = keep_out_radius(self.scenario)  # the navigation function keeps min_pair_distance_m + slack
+        for j, pj in avoid.items():
+            d = np.linalg.norm(p_active - pj, axis=1)
+            k = int(np.argmin(d))
+            if d[k] < limit:
+                self.supervise = False
+                self.flag_abort(Level.HOLD, f"vehicle {self.vehicles[self.active[k]].sysid} is {d[k]:.2f} m from lost "
+                                            f"vehicle {self.vehicles[j].sysid} (< {limit:.2f} m: contact distance + "
+                                            "u + contact margin)")
+                return True
+        return False
 
     def position_ages(self) -> list[float]:
         """Age of each vehicle's newest position, in vehicle seconds, measured against the newest
@@ -1046,6 +1396,14 @@ class Mission:
                 summary = {"mission_complete": False, "source": "estimate",
                            "feedforward": self.scenario.formation.feedforward, "note": f"no figures: {exc}"}
         summary.update(extra)
+        if self.segments:
+            self.segments[-1]["t_end_s"] = self.t_land
+            doc = {"n": len(self.vehicles), "segments": self.segments, "losses": self.losses,
+                   "final": "completed" if self.complete_t is not None else f"land_all: {self.result_reason}"}
+            write_summary(self.run_dir.path / "segments.json", doc)
+            summary["segments"] = len(self.segments)
+            summary["losses"] = self.losses
+            summary["flying_at_end"] = [self.vehicles[k].sysid for k in self.active]
         rej: dict[str, int] = extra["rejected"]  # type: ignore[assignment]
         self.event("rejected input: " + ", ".join(f"{k} {v}" for k, v in rej.items() if k != "total")
                    + f" (total {rej['total']})")

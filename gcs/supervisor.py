@@ -43,10 +43,32 @@ class Level(enum.IntEnum):
 class Decision:
     level: Level = Level.OK
     reasons: list[str] = field(default_factory=list)
+    # per reason: the vehicles (indices into the health list) it is about, and whether it says that
+    # vehicle is lost (silent, tilted, off its command, degraded link, out of the offboard mode): what
+    # safety.on_vehicle_loss continue needs to tell a lost vehicle from a formation in trouble
+    culprits: list[frozenset[int]] = field(default_factory=list)
+    loss: list[bool] = field(default_factory=list)
 
-    def raise_to(self, level: Level, reason: str) -> None:
+    def raise_to(self, level: Level, reason: str, culprits: frozenset[int] = frozenset(), loss: bool = False) -> None:
         self.level = max(self.level, level)
         self.reasons.append(reason)
+        self.culprits.append(culprits)
+        self.loss.append(loss)
+
+    def lost(self) -> set[int]:
+        """The vehicles some reason declares lost."""
+        return {k for c, lo in zip(self.culprits, self.loss, strict=True) if lo for k in c}
+
+    def about_vehicles(self) -> bool:
+        """Every reason names the vehicles it is about (a loss, a bound ratio on an edge, a pair distance,
+        a vehicle outside the geofence): one of them may be a vehicle being lost (a weak motor breaks a
+        bound before it counts as not following its command), which a hold tells."""
+        return bool(self.reasons) and all(bool(c) for c in self.culprits)
+
+    def explained_by(self, lost: set[int]) -> bool:
+        """Every reason is a loss of a vehicle in ``lost`` or is about one (a bound ratio on its edge, a pair
+        distance with it, it outside the geofence): the rest of the formation is fine."""
+        return bool(lost) and all(bool(c & lost) for c in self.culprits)
 
 
 @dataclass(frozen=True)
@@ -77,24 +99,25 @@ class Supervisor:
               check_modes: bool = True) -> Decision:
         s = self.safety
         d = Decision()
-        for h in health:
+        for k, h in enumerate(health):
+            me = frozenset({k})
             if h.position_age_s > s.stale_telemetry_s:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: no position for {h.position_age_s:.1f} s "
-                                       f"(> stale_telemetry_s {s.stale_telemetry_s:g})")
+                                       f"(> stale_telemetry_s {s.stale_telemetry_s:g})", me, True)
             elif h.position_age_s > s.stale_telemetry_s / 2:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: no position for {h.position_age_s:.2f} s "
-                                       f"(> stale_telemetry_s/2 = {s.stale_telemetry_s / 2:g})")
+                                       f"(> stale_telemetry_s/2 = {s.stale_telemetry_s / 2:g})", me, True)
             if h.tilt_rad > np.radians(s.max_tilt_deg):
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: tilted {np.degrees(h.tilt_rad):.0f} deg "
-                                       f"(> {s.max_tilt_deg:g}: loss of control, motor failure?)")
+                                       f"(> {s.max_tilt_deg:g}: loss of control, motor failure?)", me, True)
             if h.not_following_s >= s.tracking_time_s:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: not following its velocity command for "
-                                       f"{h.not_following_s:.1f} s ({h.tracking_error}; motor failure?)")
+                                       f"{h.not_following_s:.1f} s ({h.tracking_error}; motor failure?)", me, True)
             if h.link_loss > s.max_link_loss:
                 d.raise_to(Level.HOLD, f"vehicle {h.sysid} link degraded: {100 * h.link_loss:.0f} % of its "
-                                       f"packets lost (> {100 * s.max_link_loss:.0f} %)")
+                                       f"packets lost (> {100 * s.max_link_loss:.0f} %)", me, True)
             if check_modes and not h.in_offboard:
-                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: left the offboard mode (now {h.mode_name})")
+                d.raise_to(Level.HOLD, f"vehicle {h.sysid} lost: left the offboard mode (now {h.mode_name})", me, True)
         p = np.asarray(positions_enu, dtype=float)
         n = len(p)
         if n >= 2:
@@ -106,37 +129,38 @@ class Supervisor:
             if dist[i, j] < s.min_pair_distance_m:
                 d.raise_to(Level.HOLD, f"pair distance {health[i].sysid if i < len(health) else i}-"
                                        f"{health[j].sysid if j < len(health) else j} = {dist[i, j]:.2f} m "
-                                       f"< min_pair_distance_m {s.min_pair_distance_m:g}")
+                                       f"< min_pair_distance_m {s.min_pair_distance_m:g}", frozenset({i, j}))
         late = [h for h in health if LATE_POSITION_S < h.position_age_s <= s.stale_telemetry_s]
         ws = self.workspace
         r = np.linalg.norm(p - np.asarray(ws.center_m), axis=1)
         limit = ws.radius_m - s.geofence_margin_m
         for i in np.nonzero(r > limit)[0].tolist():
             d.raise_to(Level.HOLD, f"geofence: vehicle {health[i].sysid} is {r[i]:.1f} m from the workspace "
-                                   f"centre (> {limit:g})")
+                                   f"centre (> {limit:g})", frozenset({i}))
         floor = ws.floor_z_m + s.geofence_margin_m
         for i in np.nonzero(p[:, 2] < floor)[0].tolist():
             d.raise_to(Level.HOLD, f"geofence: vehicle {health[i].sysid} at z = {p[i, 2]:.2f} m below the floor "
-                                   f"{floor:g}")
+                                   f"{floor:g}", frozenset({i}))
         if max_bound_ratio is not None:
             edge = f" on edge {worst_edge}" if worst_edge is not None else ""
+            on = frozenset(worst_edge) if worst_edge is not None else frozenset()
             stale_edge = worst_edge is not None and any(
                 0 <= k < len(health) and health[k].position_age_s > LATE_POSITION_S for k in worst_edge)
             if max_bound_ratio >= s.land_bound_ratio and stale_edge:
                 # the ratio rests on an old position: hold (then land) rather than land at once
                 d.raise_to(Level.HOLD, f"bound ratio {max_bound_ratio:.3f}{edge} >= land_bound_ratio "
-                                       f"{s.land_bound_ratio:g} on a late position: hold first")
+                                       f"{s.land_bound_ratio:g} on a late position: hold first", on)
             elif max_bound_ratio >= s.land_bound_ratio:
                 d.raise_to(Level.LAND, f"bound ratio {max_bound_ratio:.3f}{edge} >= land_bound_ratio "
-                                       f"{s.land_bound_ratio:g}")
+                                       f"{s.land_bound_ratio:g}", on)
             elif max_bound_ratio >= s.hold_bound_ratio:
                 d.raise_to(Level.HOLD, f"bound ratio {max_bound_ratio:.3f}{edge} >= hold_bound_ratio "
-                                       f"{s.hold_bound_ratio:g}")
+                                       f"{s.hold_bound_ratio:g}", on)
             elif max_bound_ratio >= s.warn_bound_ratio:
                 if "bound" not in self._warned:
                     self._warned.add("bound")
                     d.raise_to(Level.WARN, f"bound ratio {max_bound_ratio:.3f}{edge} >= warn_bound_ratio "
-                                           f"{s.warn_bound_ratio:g}")
+                                           f"{s.warn_bound_ratio:g}", on)
             else:
                 self._warned.discard("bound")
         if late and d.level >= Level.WARN:

@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from control.checks import CheckSpec, Finding, check_all
@@ -68,6 +70,33 @@ def control_spec(scenario: Scenario) -> ControlSpec:
         waypoints=np.array(nav.waypoints_m, dtype=float), waypoint_tolerance=nav.waypoint_tolerance_m,
         human_band=scenario.human.clearance_band_m,
         max_relative_speed=scenario.safety.max_relative_speed_m_s)
+
+
+def replanned_control_spec(scenario: Scenario, spec: CheckSpec, extra_centers: np.ndarray | None = None,
+                           extra_radii: np.ndarray | None = None, goal_offset: np.ndarray | None = None
+                           ) -> ControlSpec:
+    """What the controller flies after a re-plan (issue 15): the re-planned formation ``spec`` (its
+    numbering, new leader = vertex 0; edges and d* from :func:`control.replan.replan`) with the
+    scenario's bounds (tightened by u, as :func:`flown_bounds`), gains and waypoints, in a world that
+    also holds the spheres ``extra_centers`` / ``extra_radii`` exactly as given (NOT inflated by r_c):
+    obstacles of the leader's configuration space, such as where the leader must not be for a
+    follower to stay clear of a lost vehicle (:func:`gcs.replanning.lost_vehicle_spheres`).
+    ``goal_offset``: the centroid's offset from the new leader (``ControlSpec.goal_offset``)."""
+    base = control_spec(scenario)
+    f = scenario.formation
+    edges = np.asarray(spec.edges, dtype=np.intp).reshape(-1, 2)
+    bounds = Bounds(d_star=np.asarray(spec.d_star, dtype=float), d_low=f.d_low_m, d_up=f.d_up_m,
+                    rho_inf=f.rho_inf_m, lam=f.lambda_per_s).tightened(
+        distance_uncertainty(scenario.vehicles.position_sigma_m))
+    world = base.world
+    if extra_centers is not None and len(extra_centers):
+        world = replace(world, obstacle_centers=np.vstack([world.obstacle_centers,
+                                                           np.asarray(extra_centers, dtype=float).reshape(-1, 3)]),
+                        obstacle_radii=np.concatenate([world.obstacle_radii,
+                                                       np.asarray(extra_radii, dtype=float).reshape(-1)]))
+    return replace(base, n=int(spec.n), edge_i=edges[:, 0].copy(), edge_j=edges[:, 1].copy(), bounds=bounds,
+                   world=world, leader=0,
+                   goal_offset=None if goal_offset is None else np.asarray(goal_offset, dtype=float).reshape(3))
 
 
 def controller_from_scenario(scenario: Scenario) -> FormationController:

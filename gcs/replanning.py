@@ -1,0 +1,137 @@
+"""Flying on after a vehicle is lost (``safety.on_vehicle_loss: continue``, issue 15): the ground
+station's side of the numbers. The re-planner itself is pure math in :mod:`control.replan`; the
+sequence (hold, isolate, re-plan, restart, resume) is :meth:`gcs.mission.Mission._fly_on`.
+
+A lost vehicle that is not confirmed landed is an obstacle: no vehicle may come closer to it than
+:func:`keep_out_radius`. The leader's navigation function (eq. 8-10) keeps the formation clear of it
+through obstacles of the leader's configuration space (:func:`lost_vehicle_spheres`): the formation
+flies its shape by translation (its offsets from the leader hold within the bounds), so follower k at
+p_L + q_k stays clear of a lost vehicle at s while the leader stays out of the sphere about s - q_k of
+radius keep-out + slack (the slack: how far a follower may be off its offset). That is the exact
+obstacle of a translating shape, much smaller than the r_c-inflated sphere the paper's method gives a
+static obstacle (which would put a waypoint next to a lost vehicle out of reach). Before the formation
+resumes, the leader must be outside every such sphere: :func:`isolation_offset` finds the shortest
+translation of the holding formation that gets it there, no vehicle's straight path passing closer
+than the keep-out radius to a lost one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from control.navigation import SphereWorld, clearance
+from control.ppc import distance_uncertainty
+from scenario.model import Scenario
+
+#: Horizontal directions tried for the isolation move (every 15 degrees), plus straight up and down.
+DIRECTIONS = 24
+#: The isolation move leaves the leader this far beyond the inflated sphere of a lost vehicle (metres).
+ISOLATION_MARGIN_M = 0.5
+
+
+def keep_out_radius(scenario: Scenario) -> float:
+    """How close (centre to centre) another vehicle may come to a lost one: the contact distance
+    2 x vehicles.radius_m, plus the pair-distance uncertainty u, plus safety.contact_margin_m."""
+    v, sf = scenario.vehicles, scenario.safety
+    return 2.0 * v.radius_m + distance_uncertainty(v.position_sigma_m) + sf.contact_margin_m
+
+
+def _closest_approach(p: np.ndarray, delta: np.ndarray, obstacle: np.ndarray) -> np.ndarray:
+    """(m,) smallest distance of each straight path p -> p + delta to the point ``obstacle``."""
+    d2 = float(delta @ delta)
+    s = np.clip(((obstacle - p) @ delta) / d2, 0.0, 1.0) if d2 > 0 else np.zeros(len(p))
+    return np.linalg.norm(p + s[:, None] * delta - obstacle, axis=1)
+
+
+def lost_vehicle_spheres(lost_points: np.ndarray, offsets: list[np.ndarray], keep_out_m: float, slack_m: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacles of the leader's configuration space for lost vehicles at ``lost_points`` (k, 3): per lost
+    vehicle s, the sphere about s of radius ``keep_out_m`` (the leader itself) and, for every follower row
+    q of every offset set in ``offsets`` ((m, 3), relative to the leader, row 0 the leader), the sphere
+    about s - q of radius keep_out_m + slack_m. Several offset sets: the shape now and the one it is
+    converging to (a re-shaped formation). Returns (centres (K, 3), radii (K,))."""
+    pts = np.asarray(lost_points, dtype=float).reshape(-1, 3)
+    centres, radii = [], []
+    for s_ in pts:
+        centres.append(s_)
+        radii.append(keep_out_m)
+        for q in offsets:
+            q = np.asarray(q, dtype=float).reshape(-1, 3)
+            centres.extend(s_ - q[1:])
+            radii.extend([keep_out_m + slack_m] * (len(q) - 1))
+    return np.array(centres, dtype=float).reshape(-1, 3), np.array(radii, dtype=float)
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """The translation of the remaining formation that clears the lost vehicles (all vehicles move by it)."""
+
+    delta_m: np.ndarray  # (3,) ENU translation
+    detail: str
+
+
+def isolation_offset(positions: np.ndarray, leader: int, lost_points: np.ndarray,
+                     spheres: tuple[np.ndarray, np.ndarray], goal: np.ndarray, world: SphereWorld, keep_out_m: float,
+                     geofence: tuple[np.ndarray, float, float]) -> Isolation | None:
+    """The shortest translation of ``positions`` (m, 3) that puts the leader at least ISOLATION_MARGIN_M
+    outside every sphere of ``spheres`` (centres, radii: :func:`lost_vehicle_spheres`), inside the
+    navigation function's free space ``world`` (which holds those spheres) and every vehicle inside the
+    geofence (centre, radius, floor), no vehicle's straight path closer than ``keep_out_m`` to a point of
+    ``lost_points``. Among near-equally short ones, the one most towards ``goal``. None when no
+    direction of :data:`DIRECTIONS` (horizontal every 15 degrees, up, down) works."""
+    p = np.asarray(positions, dtype=float)
+    obs = np.asarray(lost_points, dtype=float).reshape(-1, 3)
+    centres, radii = spheres
+    need = np.asarray(radii, dtype=float) + ISOLATION_MARGIN_M
+    if not len(centres) or bool(np.all(np.linalg.norm(centres - p[leader], axis=1) >= need)):
+        return Isolation(np.zeros(3), "the leader is already clear of every lost vehicle's spheres")
+    angles = np.arange(DIRECTIONS) * (2.0 * np.pi / DIRECTIONS)
+    dirs = np.vstack([np.stack([np.cos(angles), np.sin(angles), np.zeros(DIRECTIONS)], axis=1),
+                      [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+    to_goal = np.asarray(goal, dtype=float) - p[leader]
+    to_goal = to_goal / max(float(np.linalg.norm(to_goal)), 1e-9)
+    centre, radius, floor = geofence
+    best: tuple[float, np.ndarray, str] | None = None
+    for d in dirs:
+        # smallest t >= 0 with |p_L + t d - c| >= need for every sphere; a later sphere may push t past
+        # an earlier one's far side only outward along d, so iterate to a fixed point
+        t = 0.0
+        for _ in range(len(centres) + 1):
+            moved = False
+            for c, r in zip(centres, need, strict=True):
+                w = p[leader] + t * d - c
+                if float(w @ w) < r * r - 1e-9:
+                    b = float(w @ d)
+                    t += -b + float(np.sqrt(b * b - (float(w @ w) - r * r)))
+                    moved = True
+            if not moved:
+                break
+        delta = t * d
+        target = p + delta
+        if float(clearance(target[leader], world)) <= 0.0:
+            continue
+        if np.any(np.linalg.norm(target - centre, axis=1) > radius) or np.any(target[:, 2] < floor):
+            continue
+        if any(float(_closest_approach(p, delta, o).min()) < keep_out_m for o in obs):
+            continue
+        score = t - 0.5 * float(d @ to_goal)  # shorter first; towards the goal breaks near-ties
+        if best is None or score < best[0]:
+            best = (score, delta, f"{t:.2f} m along {np.round(d, 2).tolist()}")
+    if best is None:
+        return None
+    return Isolation(best[1], f"the formation moves {best[2]} so that its leader is clear of every lost "
+                              f"vehicle's spheres by {ISOLATION_MARGIN_M:g} m")
+
+
+def segment_record(index: int, t0_s: float, vehicles: list[int], edges: np.ndarray, d_star: np.ndarray,
+                   scenario: Scenario, outcome: str, lost: list[int], reason: str) -> dict:
+    """One entry of segments.json (original vehicle indices; the scenario's own bounds, restarted at t0_s)."""
+    f = scenario.formation
+    e = np.asarray(edges, dtype=int).reshape(-1, 2)
+    return {"index": index, "t0_s": float(t0_s), "t_end_s": None, "vehicles": [int(v) for v in vehicles],
+            "leader": int(vehicles[0]), "edges": [[int(vehicles[i]), int(vehicles[j])] for i, j in e.tolist()],
+            "d_star_m": [float(x) for x in np.asarray(d_star, dtype=float)], "d_low_m": f.d_low_m, "d_up_m": f.d_up_m,
+            "rho_inf_m": f.rho_inf_m, "lambda_per_s": f.lambda_per_s, "upper_bound": f.upper_bound,
+            "outcome": outcome, "lost": sorted(int(v) for v in lost), "reason": reason}
