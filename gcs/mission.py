@@ -1349,6 +1349,9 @@ class Mission:
                  f"wp {min(wp + 1, n_wp)}/{n_wp}" if wp < n_wp else f"wp {n_wp}/{n_wp} done"]
         if self.last_out is not None:
             parts.append(f"bound {self.last_out.max_bound_ratio:.2f} (max {self.max_bound_ratio:.2f})")
+        if self.losses and self.vehicles:  # flying on after a loss: who leads, how many fly, which segment
+            parts.append(f"leader {self.vehicles[self.active[0]].sysid}, {len(self.active)} flying, "
+                         f"segment {len(self.segments) - 1}" + (" (re-planning)" if self.recovering else ""))
         if self.human is not None:
             parts.append(f"human {'ON' if self.human.active() else 'off'}")
         for v, a in zip(self.vehicles, self.adapters, strict=False):
