@@ -49,6 +49,10 @@ class ControlSpec:
     # centroid (section 4.2's waypoint rule) reaches the waypoint when the leader is not at the centroid
     # (a formation re-planned after a loss, issue 15); None: to the waypoint itself
     goal_offset: np.ndarray | None = None
+    # where the navigation function (eq. 8-10) and the human weight (eq. 12) are evaluated: at the leader
+    # (the paper), or at the centroid of all vehicles, a virtual leader, for a formation that lost its
+    # leader and keeps its shape about the hole it left (issue 15; every vehicle gets the feed-forward)
+    nav_point: str = "leader"
 
     def __post_init__(self) -> None:
         if self.feedforward not in FEEDFORWARD_MODES:
@@ -60,6 +64,10 @@ class ControlSpec:
             raise ValueError(f"edge indices must lie in 0..{self.n - 1}")
         if len(self.waypoints) == 0:
             raise ValueError("at least one waypoint is needed")
+        if self.nav_point not in ("leader", "centroid"):
+            raise ValueError(f"nav_point must be 'leader' or 'centroid', got {self.nav_point!r}")
+        if self.nav_point == "centroid" and self.feedforward != "all":
+            raise ValueError("nav_point 'centroid' needs feedforward 'all': no vehicle is at the navigation point")
         if self.max_relative_speed is not None and not self.max_relative_speed > 0:
             raise ValueError(f"max_relative_speed must be > 0 or None, got {self.max_relative_speed!r}")
 
@@ -159,7 +167,7 @@ class FormationController:
         if s.goal_offset is not None:
             goal = goal - s.goal_offset
 
-        p_l = p[s.leader]
+        p_l = centroid if s.nav_point == "centroid" else p[s.leader]
         if s.normalize:
             v_nav = leader_velocity(p_l, goal, s.world, s.k, s.max_speed, s.slow_radius)
         else:

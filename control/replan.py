@@ -159,6 +159,9 @@ class Replan:
     reshape: Reshape | None = None  # the re-solved shape ("reshaped", or "land" when it still failed a check)
     leader_alternative: int | None = None  # holds every other within r_c when the rule's leader does not
     leader_note: str = ""  # about that alternative (the rule is not overridden); "" when there is nothing to say
+    # where the navigation function is evaluated: at the new leader, or ("centroid") at the centroid of the
+    # remaining vehicles, a virtual leader in the hole the lost leader left (:func:`_centroid_attempt`)
+    nav_point: Literal["leader", "centroid"] = "leader"
 
     @property
     def ok(self) -> bool:
@@ -310,6 +313,49 @@ def _attempt(spec: CheckSpec, q: np.ndarray, induced_edges: np.ndarray, kept_d_s
                           f"fails too")
     return _Attempt("land" if reasons else "resolved", "resolved", induced, new_spec, findings, reasons, steps,
                     kept_failed, False)
+
+
+#: Findings judged on the flown graph itself rather than on the graph with the virtual leader.
+_FLOWN_GRAPH_CHECKS = ("infinitesimal_rigidity", "minimal_rigidity", "realizability")
+
+
+def _centroid_attempt(spec: CheckSpec, q: np.ndarray, induced_edges: np.ndarray, kept_d_star: np.ndarray,
+                      vertices: Sequence[int]) -> _Attempt | None:
+    """The leader is lost: keep the remaining vehicles' desired shape ``q`` (new numbering, re-centred on
+    the new leader) and the surviving edges, and navigate the centroid of the remaining vehicles instead
+    of a vehicle (``control.law.ControlSpec.nav_point`` "centroid"). The checks judge the formation with a
+    virtual vertex at that centroid joined to every vehicle (the scenario's own check with the lost
+    leader replaced by the point the navigation function flies): the r_c enclosure about it, the
+    workspace, the physical spacing (the virtual vertex counts as a vehicle there: stricter); rigidity,
+    realizability and flips are judged on the flown graph alone, which must have no flip at all. None
+    when the surviving edges are not rigid; else an attempt ("kept" or "land" with reasons)."""
+    m = len(q)
+    if m < 2:
+        return None
+    rank, s_min = rigidity_rank(q, induced_edges)
+    induced = InducedRigidity(edges=len(induced_edges), rank=rank, required_rank=rigid_rank(m), sigma_min=s_min)
+    if not induced.rigid:
+        return None
+    flown = replace(spec, n=m, edges=induced_edges, d_star=kept_d_star, offsets=q)
+    c = q.mean(axis=0)
+    aug_q = np.vstack([np.zeros(3), q - c])
+    virt = np.array([[0, k + 1] for k in range(m)], dtype=int)
+    aug_edges = np.vstack([virt, induced_edges + 1])
+    aug = replace(spec, n=m + 1, edges=aug_edges, d_star=edge_lengths(aug_q, aug_edges), offsets=aug_q)
+    flown_findings = {f.name: f for f in check_all(flown)}
+    findings = []
+    for f in check_all(aug):
+        if f.name in _FLOWN_GRAPH_CHECKS:
+            findings.append(flown_findings[f.name])
+        elif f.name == "flip_ambiguity":
+            amb = flown_findings[f.name].values.get("ambiguities", [])
+            findings.append(f if not amb else Finding(
+                "flip_ambiguity", "fail", f"the flown graph has {len(amb)} flip(s): with no vehicle at the "
+                                          "navigation point, any flip changes the shape", {"ambiguities": amb}))
+        else:
+            findings.append(f)
+    reasons = [f"FAIL {f.name}: {f.detail}" for f in findings if not f.ok]
+    return _Attempt("land" if reasons else "kept", "kept", induced, flown, tuple(findings), reasons, [], (), False)
 
 
 def _flip_only_beyond_r_c(f: Finding) -> bool:
@@ -470,7 +516,7 @@ def _leader_note(vertices: Sequence[int], q: np.ndarray, spec: CheckSpec) -> tup
 
 def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, leader: int,
            successors: Sequence[int] = (), enclosure_margin_m: float | None = None,
-           limit_margin_m: float = LIMIT_MARGIN_M) -> Replan:
+           limit_margin_m: float = LIMIT_MARGIN_M, centroid_nav: bool = True) -> Replan:
     """Re-plan the formation of ``spec`` over the vehicles that remain after ``lost``.
 
     ``lost``, ``leader`` and ``successors`` are indices of the current formation (0..n-1);
@@ -489,6 +535,12 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
       This rule is kept even when another vehicle would hold every other within r_c and the rule's
       would not: ``leader_alternative`` and ``leader_note`` then say so (a caller may pass it as a
       successor). Near the lost leader is where the formation's centre was; the note is advice.
+
+    Centroid navigation (``centroid_nav``, when the leader is lost and no successor remains): first the
+    remaining vehicles keep their desired shape and the surviving edges, and the navigation function
+    flies their centroid, a virtual leader in the hole the lost one left (``nav_point`` "centroid";
+    :func:`_centroid_attempt` says how it is checked). The new leader of the rule above still takes the
+    human input. Only when that fails a check do the rules below apply.
 
     The new numbering puts the new leader first (vertex 0: what :mod:`control.checks` and the
     default ``ControlSpec.leader = 0`` of :mod:`control.law` expect), then the other remaining
@@ -558,7 +610,7 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
     note = ""
 
     def result(outcome: Outcome, reasons: list[str], att: _Attempt | None = None,
-               reshape: Reshape | None = None) -> Replan:
+               reshape: Reshape | None = None, nav_point: Literal["leader", "centroid"] = "leader") -> Replan:
         return Replan(outcome=outcome, lost=tuple(sorted(lost_set)), remaining=tuple(remaining),
                       vertices=tuple(vertices), leader=new_leader, leader_rule=rule,
                       graph=None if att is None else att.graph, induced=None if att is None else att.induced,
@@ -566,7 +618,7 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
                       reasons=tuple(reasons), max_offset_m=max_offset, farthest=farthest,
                       steps=() if att is None else tuple(att.steps),
                       kept_failed=() if att is None else att.kept_failed, reshape=reshape,
-                      leader_alternative=alternative, leader_note=note)
+                      leader_alternative=alternative, leader_note=note, nav_point=nav_point)
 
     if len(remaining) < 2:
         return result("land", [f"{len(remaining)} vehicle(s) left: no formation to fly"])
@@ -590,6 +642,14 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
             if i in new_of and j in new_of]
     induced_edges = np.array([[new_of[int(spec.edges[k, 0])], new_of[int(spec.edges[k, 1])]] for k in keep],
                              dtype=int).reshape(-1, 2)
+    if centroid_nav and int(leader) in lost_set and not any(v not in lost_set for v in successors):
+        # first: keep the shape about the hole the leader left and navigate its centroid
+        cent = _centroid_attempt(spec, q, induced_edges, np.asarray(spec.d_star, dtype=float)[keep], vertices)
+        if cent is not None and cent.outcome != "land":
+            rule += ("; the navigation function flies the centroid of the remaining vehicles (their shape "
+                     f"holds within {float(np.linalg.norm(q - q.mean(axis=0), axis=1).max()):.3f} m of it, "
+                     f"r_c = {spec.r_c:g} m): no re-shape")
+            return result("kept", [], cent, nav_point="centroid")
     att = _attempt(spec, q, induced_edges, np.asarray(spec.d_star, dtype=float)[keep], vertices)
     if att.outcome != "land":
         return result(att.outcome, [], att)

@@ -106,6 +106,27 @@ def _solve_lengths(x0: np.ndarray, edges: np.ndarray, d_star: np.ndarray) -> np.
     return np.vstack([np.zeros(3), sol.x.reshape(n - 1, 3)])
 
 
+def is_complete(n: int, edges: np.ndarray) -> bool:
+    """Every pair of the n vertices is an edge (then every pairwise distance is given: the framework is
+    globally rigid, no flip exists, and classical scaling realizes it exactly when it can be realized)."""
+    e = _as_edges(edges)
+    return n >= 2 and len({(min(i, j), max(i, j)) for i, j in e.tolist()}) == n * (n - 1) // 2
+
+
+def _classical_scaling(n: int, edges: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Positions (n, 3), vertex 0 at the origin, from every pairwise distance (Torgerson's classical
+    multidimensional scaling: the top 3 eigenvectors of the double-centred squared distances)."""
+    dm = np.zeros((n, n))
+    for (i, j), dk in zip(_as_edges(edges).tolist(), d, strict=True):
+        dm[i, j] = dm[j, i] = dk * dk
+    c = np.eye(n) - np.full((n, n), 1.0 / n)
+    w, v = np.linalg.eigh(-0.5 * c @ dm @ c)
+    top = np.argsort(w)[::-1][:3]
+    x = np.zeros((n, 3))
+    x[:, :len(top)] = v[:, top] * np.sqrt(np.maximum(w[top], 0.0))
+    return x - x[0]
+
+
 def best_realization(n: int, edges: np.ndarray, d_star: np.ndarray, seed: int = 0, starts: int = 12
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (n, 3), leader at the origin, that best fit the desired distances; and residuals.
@@ -122,6 +143,10 @@ def best_realization(n: int, edges: np.ndarray, d_star: np.ndarray, seed: int = 
         raise ValueError(f"edges name vertex {int(e.max())} but n = {n}")
     if n == 1:
         return np.zeros((1, 3)), np.zeros(0)
+    if is_complete(n, e):  # exact in one step when realizable (the re-planner checks such graphs often)
+        p = _classical_scaling(n, e, d)
+        if float(np.max(np.abs(edge_lengths(p, e) - d))) <= REALIZABLE_TOL_M / 100:
+            return p, edge_lengths(p, e) - d
     rng = np.random.default_rng(seed)
     scale = float(np.mean(d)) if len(d) else 1.0
     best_p, best_cost = None, np.inf
@@ -194,6 +219,8 @@ def flip_ambiguities(p: np.ndarray, edges: np.ndarray, tol: float = 1e-4, seed: 
     p = np.asarray(p, dtype=float).reshape(-1, 3)
     e = _as_edges(edges)
     n = len(p)
+    if is_complete(n, e):  # every pairwise distance is fixed: any realization is congruent to p
+        return []
     lengths = edge_lengths(p, e)
     scale = float(np.mean(lengths)) if len(lengths) else 1.0
     found: list[Ambiguity] = []

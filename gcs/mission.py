@@ -31,9 +31,11 @@ vehicle's clock (:mod:`gcs.adapters`), so a lossy link does not fail a take-off 
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import enum
 import logging
 import math
+import multiprocessing
 import signal
 import time
 from collections import deque
@@ -282,6 +284,7 @@ class Mission:
         try:
             return await self._run()
         finally:
+            self._stop_replanner()
             status_task.cancel()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 try:
@@ -363,6 +366,7 @@ class Mission:
             assert self.abort is not None
             self.result_reason = self.abort.reason
             landed = await self._safe_down(self.abort.level, self.abort.reason)
+        self._stop_replanner()
         await self.setpoint_timeouts.restore(self.vehicles, self.adapters)
         if ticker is not None:
             ticker.cancel()
@@ -529,6 +533,7 @@ class Mission:
         # t = 0 of rho(t) is the first tick that flies the formation (_tick sets t_engage), not a tick
         # planned here: a tick skipped under load would otherwise start the run late
         self.ctrl.engage(0.0)
+        self._start_replanner()
         self.formation_spec = check_spec(sc)
         edges0 = np.stack([self.ctrl.spec.edge_i, self.ctrl.spec.edge_j], 1)
         self.segments = [segment_record(0, 0.0, self.active, edges0, self.formation_spec.d_star, sc, "initial", [],
@@ -661,15 +666,37 @@ class Mission:
 
     _early_plan: tuple[frozenset[int], asyncio.Future] | None = None
 
+    _replanner: concurrent.futures.ProcessPoolExecutor | None = None
+
+    def _start_replanner(self) -> None:
+        """on_vehicle_loss continue: a process for the re-planner, started (and its imports warmed) at
+        engagement. A process, not a thread: its formation checks (seconds of Python and SciPy) would
+        otherwise share the GIL with the control tick, which then comes late (seen: 3 s of vehicle time
+        at speed-up 8 on a busy machine, and the timing watchdog landed everyone). Not niced: on a saturated
+        machine a niced re-planner starved for minutes while the formation held."""
+        if self._replanner is None and self.scenario.safety.on_vehicle_loss == "continue":
+            self._replanner = concurrent.futures.ProcessPoolExecutor(
+                max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+            self._replanner.submit(math.sqrt, 1.0)  # start it now, not at the first loss
+
+    def _stop_replanner(self) -> None:
+        if self._replanner is not None:
+            self._replanner.shutdown(wait=False, cancel_futures=True)
+            self._replanner = None
+
     def _start_replan(self, lost: Collection[int]) -> asyncio.Future:
-        """control.replan.replan of the current formation without ``lost`` (original indices), in a thread."""
+        """control.replan.replan of the current formation without ``lost`` (original indices), in the
+        re-planner process."""
         spec = self.formation_spec
         assert spec is not None
         act = self.active
         local_lost = [act.index(k) for k in lost]
         p_local = self.positions()[act]
         successors = [act.index(k) for k in self.scenario.formation.successors if k in act]
-        return asyncio.ensure_future(asyncio.to_thread(replan, spec, local_lost, p_local, 0, successors))
+        self._start_replanner()
+        assert self._replanner is not None
+        return asyncio.get_running_loop().run_in_executor(self._replanner, replan, spec, local_lost, p_local, 0,
+                                                          successors)
 
     async def _fly_on(self, reasons: str, declared: set[int], about: list[set[int]]) -> None:
         try:
@@ -785,13 +812,16 @@ class Mission:
         avoid = self._avoid_points(self.positions())
         lost_pts = np.array([avoid[k] for k in sorted(avoid)], dtype=float).reshape(-1, 3)
         p = self.positions()
-        now_offsets = p[vertices] - p[vertices[0]]
+        centroid_nav = plan.nav_point == "centroid"
+        nav_now = p[vertices].mean(axis=0) if centroid_nav else p[vertices[0]]
+        now_offsets = p[vertices] - nav_now
         shapes = [now_offsets]
         if plan.reshape is not None:  # the shape it converges to: scaled about the new leader, or re-solved
             shapes.append(now_offsets * plan.reshape.scale if plan.reshape.scale is not None
                           else np.asarray(plan.reshape.offsets))
-        spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack)
-        ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, goal_offset=shapes[-1].mean(axis=0))
+        spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack, nav_is_vehicle=not centroid_nav)
+        ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, nav_point=plan.nav_point,
+                                          goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
         if len(lost_pts):
             self.event(f"obstacles: lost vehicle(s) {[vs[k].sysid for k in sorted(avoid)]} at "
                        f"{np.round(lost_pts, 2).tolist()}, keep-out {keep_out:.2f} m (min_pair_distance_m, or contact "
@@ -800,7 +830,8 @@ class Mission:
             goal_k = next((k for k, x in enumerate(self.waypoints_reached) if x is None),
                           len(self.waypoints_reached) - 1)
             w = sc.workspace
-            iso = isolation_offset(p[vertices], 0, lost_pts, spheres, np.asarray(sc.navigation.waypoints_m[goal_k]),
+            iso = isolation_offset(p[vertices], None if centroid_nav else 0, lost_pts, spheres,
+                                   np.asarray(sc.navigation.waypoints_m[goal_k]),
                                    ctl_spec.world, keep_out,
                                    (np.asarray(w.center_m), w.radius_m - sf.geofence_margin_m,
                                     w.floor_z_m + sf.geofence_margin_m))

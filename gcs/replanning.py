@@ -45,22 +45,25 @@ def _closest_approach(p: np.ndarray, delta: np.ndarray, obstacle: np.ndarray) ->
     return np.linalg.norm(p + s[:, None] * delta - obstacle, axis=1)
 
 
-def lost_vehicle_spheres(lost_points: np.ndarray, offsets: list[np.ndarray], keep_out_m: float, slack_m: float
-                         ) -> tuple[np.ndarray, np.ndarray]:
-    """Obstacles of the leader's configuration space for lost vehicles at ``lost_points`` (k, 3): per lost
-    vehicle s, the sphere about s of radius ``keep_out_m`` (the leader itself) and, for every follower row
-    q of every offset set in ``offsets`` ((m, 3), relative to the leader, row 0 the leader), the sphere
-    about s - q of radius keep_out_m + slack_m. Several offset sets: the shape now and the one it is
-    converging to (a re-shaped formation). Returns (centres (K, 3), radii (K,))."""
+def lost_vehicle_spheres(lost_points: np.ndarray, offsets: list[np.ndarray], keep_out_m: float, slack_m: float,
+                         nav_is_vehicle: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacles of the navigation point's configuration space for lost vehicles at ``lost_points`` (k, 3):
+    per lost vehicle s and every vehicle row q of every offset set in ``offsets`` ((m, 3), relative to the
+    navigation point), the sphere about s - q of radius keep_out_m + slack_m; when the navigation point is
+    a vehicle (the leader, ``nav_is_vehicle``: row 0, q = 0), its own sphere about s has radius keep_out_m
+    (it flies the navigation command itself, no slack). Several offset sets: the shape now and the one it
+    converges to (a re-shaped formation). Returns (centres (K, 3), radii (K,))."""
     pts = np.asarray(lost_points, dtype=float).reshape(-1, 3)
     centres, radii = [], []
     for s_ in pts:
-        centres.append(s_)
-        radii.append(keep_out_m)
+        if nav_is_vehicle:
+            centres.append(s_)
+            radii.append(keep_out_m)
         for q in offsets:
             q = np.asarray(q, dtype=float).reshape(-1, 3)
-            centres.extend(s_ - q[1:])
-            radii.extend([keep_out_m + slack_m] * (len(q) - 1))
+            rows = q[1:] if nav_is_vehicle else q
+            centres.extend(s_ - rows)
+            radii.extend([keep_out_m + slack_m] * len(rows))
     return np.array(centres, dtype=float).reshape(-1, 3), np.array(radii, dtype=float)
 
 
@@ -72,36 +75,38 @@ class Isolation:
     detail: str
 
 
-def isolation_offset(positions: np.ndarray, leader: int, lost_points: np.ndarray,
+def isolation_offset(positions: np.ndarray, leader: int | None, lost_points: np.ndarray,
                      spheres: tuple[np.ndarray, np.ndarray], goal: np.ndarray, world: SphereWorld, keep_out_m: float,
                      geofence: tuple[np.ndarray, float, float]) -> Isolation | None:
-    """The shortest translation of ``positions`` (m, 3) that puts the leader at least ISOLATION_MARGIN_M
+    """The shortest translation of ``positions`` (m, 3) that puts the navigation point (row ``leader``, or
+    the centroid when None) at least ISOLATION_MARGIN_M
     outside every sphere of ``spheres`` (centres, radii: :func:`lost_vehicle_spheres`), inside the
     navigation function's free space ``world`` (which holds those spheres) and every vehicle inside the
     geofence (centre, radius, floor), no vehicle's straight path closer than ``keep_out_m`` to a point of
     ``lost_points``. Among near-equally short ones, the one most towards ``goal``. None when no
     direction of :data:`DIRECTIONS` (horizontal every 15 degrees, up, down) works."""
     p = np.asarray(positions, dtype=float)
+    x0 = p.mean(axis=0) if leader is None else p[leader]  # the navigation point: the leader, or the centroid
     obs = np.asarray(lost_points, dtype=float).reshape(-1, 3)
     centres, radii = spheres
     need = np.asarray(radii, dtype=float) + ISOLATION_MARGIN_M
-    if not len(centres) or bool(np.all(np.linalg.norm(centres - p[leader], axis=1) >= need)):
+    if not len(centres) or bool(np.all(np.linalg.norm(centres - x0, axis=1) >= need)):
         return Isolation(np.zeros(3), "the leader is already clear of every lost vehicle's spheres")
     angles = np.arange(DIRECTIONS) * (2.0 * np.pi / DIRECTIONS)
     dirs = np.vstack([np.stack([np.cos(angles), np.sin(angles), np.zeros(DIRECTIONS)], axis=1),
                       [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
-    to_goal = np.asarray(goal, dtype=float) - p[leader]
+    to_goal = np.asarray(goal, dtype=float) - x0
     to_goal = to_goal / max(float(np.linalg.norm(to_goal)), 1e-9)
     centre, radius, floor = geofence
     best: tuple[float, np.ndarray, str] | None = None
     for d in dirs:
-        # smallest t >= 0 with |p_L + t d - c| >= need for every sphere; a later sphere may push t past
+        # smallest t >= 0 with |x0 + t d - c| >= need for every sphere; a later sphere may push t past
         # an earlier one's far side only outward along d, so iterate to a fixed point
         t = 0.0
         for _ in range(len(centres) + 1):
             moved = False
             for c, r in zip(centres, need, strict=True):
-                w = p[leader] + t * d - c
+                w = x0 + t * d - c
                 if float(w @ w) < r * r - 1e-9:
                     b = float(w @ d)
                     t += -b + float(np.sqrt(b * b - (float(w @ w) - r * r)))
@@ -110,7 +115,7 @@ def isolation_offset(positions: np.ndarray, leader: int, lost_points: np.ndarray
                 break
         delta = t * d
         target = p + delta
-        if float(clearance(target[leader], world)) <= 0.0:
+        if float(clearance(x0 + delta, world)) <= 0.0:
             continue
         if np.any(np.linalg.norm(target - centre, axis=1) > radius) or np.any(target[:, 2] < floor):
             continue

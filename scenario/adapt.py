@@ -73,15 +73,16 @@ def control_spec(scenario: Scenario) -> ControlSpec:
 
 
 def replanned_control_spec(scenario: Scenario, spec: CheckSpec, extra_centers: np.ndarray | None = None,
-                           extra_radii: np.ndarray | None = None, goal_offset: np.ndarray | None = None
-                           ) -> ControlSpec:
+                           extra_radii: np.ndarray | None = None, goal_offset: np.ndarray | None = None,
+                           nav_point: str = "leader") -> ControlSpec:
     """What the controller flies after a re-plan (issue 15): the re-planned formation ``spec`` (its
     numbering, new leader = vertex 0; edges and d* from :func:`control.replan.replan`) with the
     scenario's bounds (tightened by u, as :func:`flown_bounds`), gains and waypoints, in a world that
     also holds the spheres ``extra_centers`` / ``extra_radii`` exactly as given (NOT inflated by r_c):
     obstacles of the leader's configuration space, such as where the leader must not be for a
     follower to stay clear of a lost vehicle (:func:`gcs.replanning.lost_vehicle_spheres`).
-    ``goal_offset``: the centroid's offset from the new leader (``ControlSpec.goal_offset``)."""
+    ``goal_offset``: the centroid's offset from the new leader (``ControlSpec.goal_offset``); ``nav_point``:
+    where the navigation function is evaluated (``ControlSpec.nav_point``)."""
     base = control_spec(scenario)
     f = scenario.formation
     edges = np.asarray(spec.edges, dtype=np.intp).reshape(-1, 2)
@@ -95,7 +96,7 @@ def replanned_control_spec(scenario: Scenario, spec: CheckSpec, extra_centers: n
                         obstacle_radii=np.concatenate([world.obstacle_radii,
                                                        np.asarray(extra_radii, dtype=float).reshape(-1)]))
     return replace(base, n=int(spec.n), edge_i=edges[:, 0].copy(), edge_j=edges[:, 1].copy(), bounds=bounds,
-                   world=world, leader=0,
+                   world=world, leader=0, nav_point=nav_point,
                    goal_offset=None if goal_offset is None else np.asarray(goal_offset, dtype=float).reshape(3))
 
 

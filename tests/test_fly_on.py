@@ -68,6 +68,9 @@ def test_lost_vehicle_spheres_are_where_the_leader_must_not_be():
         u = rng.normal(size=3)
         leader = centres[k] + radii[k] * u / np.linalg.norm(u)
         assert np.linalg.norm(leader + q[k] - s) == pytest.approx(2.0)
+    # navigating the centroid (no vehicle there): a sphere for every vehicle row, none for the point itself
+    cc, cr = lost_vehicle_spheres(s[None], [q - q.mean(axis=0)], 1.6, 0.4, nav_is_vehicle=False)
+    assert len(cc) == 3 and np.allclose(cr, 2.0) and np.allclose(cc, s - (q - q.mean(axis=0)))
     # two shapes (now and the re-shaped target): both sets of spheres
     c2, r2 = lost_vehicle_spheres(s[None], [q, 0.5 * q], 1.6, 0.4)
     assert len(c2) == 5 and np.allclose(c2[3:], s - 0.5 * q[1:])
@@ -171,7 +174,7 @@ def test_landing_targets_separate_horizontally():
 def test_scenario1_leader_loss_replans_and_restarts_after_the_reshape_move():
     spec = check_spec(SC)
     p = _tetra()
-    plan = replan(spec, [0], p, 0)
+    plan = replan(spec, [0], p, 0, centroid_nav=False)
     assert plan.ok and plan.outcome == "reshaped" and plan.reshape is not None
     now = plan.take(p)
     margin = 0.679 + SC.safety.restart_margin_m

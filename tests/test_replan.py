@@ -137,14 +137,17 @@ def test_scenario1_losing_each_vehicle(s1: CheckSpec) -> None:
         print(f"scenario1 loses {v}: {r.outcome} ({r.graph}), leader {r.leader}, max offset "
               f"{r.max_offset_m:.3f} m; {r.leader_rule}; failed {[f.name for f in r.failed]}")
     assert {v: (r.outcome, r.leader, len(r.spec.edges)) for v, r in out.items()} == {
-        0: ("reshaped", 1, 6), 1: ("kept", 0, 6), 2: ("kept", 0, 6), 3: ("kept", 0, 6), 4: ("kept", 0, 6)}
+        0: ("kept", 1, 6), 1: ("kept", 0, 6), 2: ("kept", 0, 6), 3: ("kept", 0, 6), 4: ("kept", 0, 6)}
+    # losing the leader keeps the followers' tetrahedron (3.062 m from its centroid, inside r_c) and flies
+    # its centroid: test_scenario1_leader_loss_navigates_the_centroid
+    assert out[0].nav_point == "centroid" and all(out[v].nav_point == "leader" for v in range(1, 5))
     for v in range(1, 5):
         # K4 = 6 = 3 x 4 - 6 edges: minimally rigid, d* unchanged, every check passes
         r = out[v]
         assert r.ok and r.failed == () and r.induced.minimal and r.spec.n == 4 and r.reshape is None
         assert r.vertices == tuple(u for u in range(5) if u != v)
         np.testing.assert_allclose(np.sort(r.spec.d_star), [D0] * 3 + [5.0] * 3, atol=1e-6)
-    # losing the leader (0) re-shapes the formation: test_scenario1_leader_loss_is_reshaped_and_flies
+    # without centroid navigation, losing the leader re-shapes: test_scenario1_leader_loss_is_reshaped_and_flies
 
 
 def test_scenario1_leader_loss_is_reshaped_and_flies(s1: CheckSpec) -> None:
@@ -152,7 +155,7 @@ def test_scenario1_leader_loss_is_reshaped_and_flies(s1: CheckSpec) -> None:
     5 m away, beyond r_c = 4.6 m. The offsets are scaled about the new leader by s = 0.62 instead of landing:
     every distance 3.1 m = r_c - (rho_inf + radius), inside L = 3.089 m (blind-flight spacing 3.039 + 0.05)."""
     pos = s1.offsets + UP
-    r = replan(s1, [0], pos, leader=0)
+    r = replan(s1, [0], pos, leader=0, centroid_nav=False)
     rs = r.reshape
     print(f"scenario1 loses its leader: {r.outcome} ({r.graph}), leader {r.leader}; {rs.detail}")
     assert r.ok and r.outcome == "reshaped" and r.graph == "kept" and r.reasons == ()
@@ -391,7 +394,7 @@ def test_reshaped_leader_loss_flies_the_law() -> None:
     no violation) and reach the new shape (|e| < 1 mm)."""
     sc = load_scenario(ROOT / "configs" / "scenario1.yaml")
     start = check_spec(sc).offsets + np.asarray(sc.navigation.start_m)
-    r = replan(check_spec(sc), [0], start, leader=0)
+    r = replan(check_spec(sc), [0], start, leader=0, centroid_nav=False)
     assert r.outcome == "reshaped" and r.vertices == (1, 2, 3, 4)
     p = r.take(start)
     first, last, worst, p = _fly_law(sc, r, p, 800)
@@ -400,7 +403,34 @@ def test_reshaped_leader_loss_flies_the_law() -> None:
     np.testing.assert_allclose(np.linalg.norm(p[1:] - p[0], axis=1), [3.1] * 3, atol=1e-3)
 
 
-def _fly_law(sc, r, p: np.ndarray, steps: int, dt: float = 0.05) -> tuple[float, float, float, np.ndarray]:
+def test_scenario1_leader_loss_navigates_the_centroid(s1: CheckSpec) -> None:
+    """The four followers keep their tetrahedron (K4, d* unchanged): every one is 3.062 m from its centroid,
+    inside r_c - (rho_inf + radius) = 3.1 m, so the navigation function flies the centroid, which is where
+    the lost leader was: no re-shape, no move. The checks judge the tetrahedron with a virtual vertex at
+    the centroid (the scenario's own formation), every one passing; flown from there, the law keeps every
+    edge error where it is (0) and the bound ratio 0."""
+    pos = s1.offsets + UP
+    r = replan(s1, [0], pos, leader=0)
+    assert r.ok and r.outcome == "kept" and r.nav_point == "centroid" and r.reshape is None
+    assert r.leader == 1 and r.vertices == (1, 2, 3, 4) and "centroid" in r.leader_rule
+    assert r.spec.n == 4 and len(r.spec.edges) == 6 and r.induced.minimal
+    np.testing.assert_allclose(r.spec.d_star, [5.0] * 6, atol=1e-6)
+    assert r.failed == () and {f.name for f in r.findings} >= {"leader_enclosure", "flip_ambiguity"}
+    enc = next(f for f in r.findings if f.name == "leader_enclosure")
+    assert enc.ok and "3.06" in enc.detail
+    p = r.take(pos)
+    np.testing.assert_allclose(p.mean(axis=0), pos[0], atol=1e-9)  # the centroid is the lost leader's place
+    assert restart_check(r.spec, p, 0.779).ok
+    first, last, worst, _ = _fly_law(load_scenario(ROOT / "configs" / "scenario1.yaml"), r, p, 200,
+                                     nav_point="centroid")
+    assert first < 1e-6 and worst < 0.2
+    # a successor named by the scenario leads and navigates: no centroid navigation
+    named = replan(s1, [0], pos, leader=0, successors=[2])
+    assert named.nav_point == "leader" and named.leader == 2 and named.outcome == "reshaped"
+
+
+def _fly_law(sc, r, p: np.ndarray, steps: int, dt: float = 0.05, nav_point: str = "leader"
+             ) -> tuple[float, float, float, np.ndarray]:
     """The re-planned formation ``r`` of scenario ``sc`` flown by control.law as single integrators from ``p``
     for ``steps`` ticks, no bound ever broken: the first and last largest |edge error|, the largest bound
     ratio, and the final positions."""
@@ -409,7 +439,7 @@ def _fly_law(sc, r, p: np.ndarray, steps: int, dt: float = 0.05) -> tuple[float,
 
     base = control_spec(sc)
     cs = replace(base, n=r.spec.n, edge_i=r.spec.edges[:, 0].copy(), edge_j=r.spec.edges[:, 1].copy(),
-                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0)
+                 bounds=replace(base.bounds, d_star=r.spec.d_star), leader=0, nav_point=nav_point)
     ctl = FormationController(cs)
     ctl.engage(0.0)
     first = worst = None
