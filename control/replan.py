@@ -678,6 +678,11 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
     return result("reshaped", [], again, reshape)
 
 
+def ready() -> bool:
+    """True: importing this module is what a caller warming up a re-planner process wants."""
+    return True
+
+
 _SIDE = {"low": "lower-bound (e + rho_low(0))", "up": "upper-bound (rho_up(0) - e)"}
 
 

@@ -50,6 +50,7 @@ from control.checks import CheckSpec
 from control.frames import world_to_heading_frd
 from control.law import ControlOutput, FormationController
 from control.ppc import distance_uncertainty
+from control.replan import ready as replan_ready
 from control.replan import replan, restart_check
 from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapter_for, velocity_payloads, wait_until
 from gcs.commands import CommandError
@@ -657,14 +658,16 @@ class Mission:
         self.t_hold = self.vehicles[0].clock.now_s()
         self._escort = self._plan_escort()
         self.stream_mode = "hold"
-        # the re-plan takes a second or two (one to four formation checks): start it now for the vehicles that
-        # look lost, in a thread, so that the hold is not lengthened by it when they are the ones
+        # the re-plan may take seconds (up to four formation checks on graphs that are not complete): start
+        # it now for the vehicles that look lost, so that the hold is not lengthened by it when they are the ones
+        self._loss_t = self.mission_time()
         ages = self.position_ages()
         suspects = frozenset(declared | {k for k in self.active if ages[k] > LATE_POSITION_S})
         self._early_plan = (suspects, self._start_replan(suspects)) if suspects else None
         self._fly_on_task = asyncio.create_task(self._fly_on(reasons, declared, about), name="fly-on")
 
     _early_plan: tuple[frozenset[int], asyncio.Future] | None = None
+    _loss_t: float | None = None  # mission time the supervisor held for the loss being handled
 
     _replanner: concurrent.futures.ProcessPoolExecutor | None = None
 
@@ -677,7 +680,7 @@ class Mission:
         if self._replanner is None and self.scenario.safety.on_vehicle_loss == "continue":
             self._replanner = concurrent.futures.ProcessPoolExecutor(
                 max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-            self._replanner.submit(math.sqrt, 1.0)  # start it now, not at the first loss
+            self._replanner.submit(replan_ready)  # start it and import the re-planner now, not at the first loss
 
     def _stop_replanner(self) -> None:
         if self._replanner is not None:
@@ -738,12 +741,16 @@ class Mission:
         if self.abort is not None:
             return
         lost = self._lost_now(declared)
+        if len(lost) == len(self.active) and all(why.startswith("silent") for why in lost.values()):
+            self.flag_abort(Level.HOLD, f"{reasons}; every vehicle is silent: the ground station's links or this "
+                                        "machine stalled, not a vehicle: landing")
+            return
         if not lost or not all(c & set(lost) for c in about):
             self.flag_abort(Level.HOLD, f"{reasons}; " + (
                 f"the vehicles lost after the {hold_s:g} s hold ({sorted(vs[k].sysid for k in lost)}) do not explain "
                 "every reason" if lost else f"no vehicle found lost after the {hold_s:g} s hold"))
             return
-        t_loss = self.mission_time()
+        t_loss = self._loss_t
         for k, why in sorted(lost.items()):
             self.losses.append({"id": k, "sysid": vs[k].sysid, "t_s": t_loss, "reason": why, "landed_t_s": None})
         remaining = [k for k in self.active if k not in lost]
@@ -854,9 +861,17 @@ class Mission:
         # restart the bounds at the current errors: rho(0) must contain each of them with a margin; a
         # re-shaped formation whose current errors are outside first flies to its new shape
         rc = restart_check(plan.spec, self.positions()[vertices], u + sf.restart_margin_m)
-        if not rc.ok and len(shapes) > 1:
-            self.event(f"restart check before the re-shape: {rc.detail}; flying to the new shape first")
-            if not await self._move_to_shape(vertices, shapes[-1], lost_pts, keep_out):
+        if not rc.ok:
+            # fly to the desired shape first: the re-shaped one, or the desired realization (the scenario's
+            # orientation) about the navigation point
+            q = np.asarray(plan.spec.offsets if plan.spec.offsets is not None else shapes[-1], dtype=float)
+            if len(shapes) > 1:
+                q = shapes[-1]
+            elif centroid_nav:
+                q = q - q.mean(axis=0)
+            self.event(f"restart check where they hold: {rc.detail}; flying to the "
+                       f"{'re-shaped' if len(shapes) > 1 else 'desired'} shape first")
+            if not await self._move_to_shape(vertices, q, lost_pts, keep_out, about_centroid=centroid_nav):
                 return
             rc = restart_check(plan.spec, self.positions()[vertices], u + sf.restart_margin_m)
         self.event(f"restart check (margin u {u:.3f} + safety.restart_margin_m {sf.restart_margin_m:g} m): {rc.detail}")
@@ -878,7 +893,8 @@ class Mission:
         self.segments[-1]["t_end_s"] = now
         self.segments.append(segment_record(len(self.segments), now, vertices, plan.spec.edges, plan.spec.d_star, sc,
                                             str(plan.outcome), sorted(set(self.segments[-1]["lost"]) | set(lost)),
-                                            f"lost {sorted(vs[k].sysid for k in lost)}: {plan.leader_rule}"))
+                                            f"lost {sorted(vs[k].sysid for k in lost)}: {plan.leader_rule}",
+                                            plan.nav_point))
         self._restart_pending = True
         self.move_targets = None
         self.stream_mode = "formation"
@@ -887,14 +903,15 @@ class Mission:
                                    f"(segment {len(self.segments) - 1}; its bounds restart at its first tick)")
 
     async def _move_to_shape(self, vertices: list[int], offsets: np.ndarray, lost_pts: np.ndarray,
-                             keep_out: float) -> bool:
-        """Fly the remaining vehicles straight to ``offsets`` about the new leader (which holds), checking
-        first that the straight, simultaneous paths keep every pair min_pair_distance_m apart and every
-        vehicle keep_out from the lost ones. False (and an abort) when they would not."""
+                             keep_out: float, about_centroid: bool = False) -> bool:
+        """Fly the remaining vehicles straight to ``offsets`` about the new leader (which holds), or about
+        their centroid, checking first that the straight, simultaneous paths keep every pair
+        min_pair_distance_m apart and every vehicle keep_out from the lost ones. False (and an abort)
+        when they would not."""
         sf = self.scenario.safety
         p = self.positions()
         start = p[vertices]
-        goal = start[0] + np.asarray(offsets, dtype=float)
+        goal = (start.mean(axis=0) if about_centroid else start[0]) + np.asarray(offsets, dtype=float)
         s = np.linspace(0.0, 1.0, 41)[:, None, None]
         path = start + s * (goal - start)  # (S, m, 3)
         m = len(vertices)
@@ -1034,7 +1051,10 @@ class Mission:
         avoid = self._avoid_points(p)
         if not avoid:
             return targets
-        clear = self.scenario.safety.land_clearance_m
+        # flying on (continue): the others only keep out of reach; before they land, land_clearance_m
+        # horizontally (they come down vertically): a 3 m push would stretch the shape to be re-planned
+        clear = (max(keep_out_radius(self.scenario), self.scenario.safety.min_pair_distance_m) if self.recovering
+                 else self.scenario.safety.land_clearance_m)
         out = targets.copy()
         for f, pf in avoid.items():
             out[f] = pf  # never drive it: it is landing, out of control, or does not hear us

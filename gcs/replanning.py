@@ -131,7 +131,7 @@ def isolation_offset(positions: np.ndarray, leader: int | None, lost_points: np.
 
 
 def segment_record(index: int, t0_s: float, vehicles: list[int], edges: np.ndarray, d_star: np.ndarray,
-                   scenario: Scenario, outcome: str, lost: list[int], reason: str) -> dict:
+                   scenario: Scenario, outcome: str, lost: list[int], reason: str, nav_point: str = "leader") -> dict:
     """One entry of segments.json (original vehicle indices; the scenario's own bounds, restarted at t0_s)."""
     f = scenario.formation
     e = np.asarray(edges, dtype=int).reshape(-1, 2)
@@ -139,4 +139,4 @@ def segment_record(index: int, t0_s: float, vehicles: list[int], edges: np.ndarr
             "leader": int(vehicles[0]), "edges": [[int(vehicles[i]), int(vehicles[j])] for i, j in e.tolist()],
             "d_star_m": [float(x) for x in np.asarray(d_star, dtype=float)], "d_low_m": f.d_low_m, "d_up_m": f.d_up_m,
             "rho_inf_m": f.rho_inf_m, "lambda_per_s": f.lambda_per_s, "upper_bound": f.upper_bound,
-            "outcome": outcome, "lost": sorted(int(v) for v in lost), "reason": reason}
+            "outcome": outcome, "lost": sorted(int(v) for v in lost), "reason": reason, "nav_point": nav_point}
