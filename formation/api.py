@@ -44,6 +44,7 @@ from rundir import (
     Trajectory,
     load_trajectory,
     read_csv,
+    read_edges,
     read_events,
     read_summary,
 )
@@ -316,7 +317,7 @@ class RunDir:
     ((5, 3), 0.0)
     >>> edges = run.edges()
     >>> sorted(edges), bool((edges["error_m"] < edges["rho_up_m"]).all())
-    (['distance_m', 'error_m', 'i', 'j', 'rho_low_m', 'rho_up_m', 't_s'], True)
+    (['distance_m', 'error_m', 'i', 'j', 'rho_low_m', 'rho_up_m', 'segment', 't_s'], True)
     >>> run.events()
     Traceback (most recent call last):
       ...
@@ -341,8 +342,9 @@ class RunDir:
             raise RunDataError(p, str(exc).removeprefix(f"{p}: ")) from None
 
     def edges(self) -> dict[str, np.ndarray]:
-        """edges.csv by column (t_s, i, j, distance_m, error_m, rho_low_m, rho_up_m), one row per edge and time."""
-        return read_csv(self._file(EDGES.name), EDGES.columns)
+        """edges.csv by column (t_s, i, j, distance_m, error_m, rho_low_m, rho_up_m, segment), one row per edge
+        and time; ``segment`` indexes segments.json (0 in files written before that column)."""
+        return read_edges(self._file(EDGES.name))
 
     def commands(self) -> dict[str, np.ndarray]:
         """commands.csv by column: each vehicle's world-frame velocity command and the human input with its weight."""

@@ -6,19 +6,32 @@ May import: the standard library, numpy. Never imports anything else of ours.
 - :mod:`rundir.schema`   every file name and CSV column list, what each file holds, who writes and reads it
 - :mod:`rundir.writers`  the ground station's streaming writer, the simulator's truth log, whole tables, summary.json
 - :mod:`rundir.tlog`     telemetry.tlog (pymavlink tlog format)
-- :mod:`rundir.readers`  trajectory.csv to arrays, strict CSV by column name, summary.json, events.jsonl
-- :mod:`rundir.figures`  the summary.json figures from a trajectory and plain scenario arrays
+- :mod:`rundir.readers`  trajectory.csv to arrays, strict CSV by column name, summary.json, events.jsonl,
+  segments.json (checked)
+- :mod:`rundir.figures`  the summary.json figures from a trajectory and plain scenario arrays, and the
+  per-segment figures of a run that re-planned after lost vehicles
 """
 
-from rundir.figures import FINAL_WINDOW_S, FigureSpec, edge_series, summarize, waypoint_times
+from rundir.figures import (
+    FINAL_WINDOW_S,
+    FigureSpec,
+    edge_series,
+    flying_mask,
+    summarize,
+    summarize_segments,
+    waypoint_times,
+)
 from rundir.readers import (
     RunDataError,
     Trajectory,
     has_data_row,
     load_trajectory,
     read_csv,
+    read_edges,
     read_events,
+    read_segments,
     read_summary,
+    validate_segments,
 )
 from rundir.schema import (
     COMMANDS,
@@ -41,6 +54,7 @@ from rundir.schema import (
     PATHS_3D_PNG,
     REPORT_HTML,
     SCENARIO_YAML,
+    SEGMENTS_JSON,
     SNAPSHOTS_PNG,
     SUMMARY_JSON,
     TELEMETRY_TLOG,
@@ -53,6 +67,7 @@ from rundir.writers import (
     TruthLogWriter,
     write_commands_csv,
     write_edges_csv,
+    write_segments,
     write_summary,
     write_trajectory_csv,
 )
@@ -61,9 +76,10 @@ __all__ = [
     "COMMANDS", "COMMANDS_PNGS", "COMMANDS_X_PNG", "COMMANDS_Y_PNG", "COMMANDS_Z_PNG", "DEMO_GCS_DIR",
     "DEMO_GCS_LOG", "DEMO_JOYSTICK_LOG", "DEMO_SIM_LOG", "DEMO_TRUTH_DIR", "EDGES", "EDGE_ERRORS_PNG",
     "EVENTS_JSONL", "EVENTS_LOG", "EVENT_FIELDS", "FINAL_WINDOW_S", "HUMAN_PNG", "LEADER_VS_CENTROID_PNG",
-    "PATHS_3D_PNG", "REPORT_HTML", "SCENARIO_YAML", "SNAPSHOTS_PNG", "SUMMARY_JSON", "TELEMETRY_TLOG",
+    "PATHS_3D_PNG", "REPORT_HTML", "SCENARIO_YAML", "SEGMENTS_JSON", "SNAPSHOTS_PNG", "SUMMARY_JSON", "TELEMETRY_TLOG",
     "TRAJECTORY", "CsvFile", "FigureSpec", "RunDataError", "RunDirWriter", "TlogWriter", "Trajectory",
-    "TruthLogWriter", "edge_series", "has_data_row", "load_trajectory", "read_csv", "read_events",
-    "read_summary", "summarize", "waypoint_times", "write_commands_csv", "write_edges_csv", "write_summary",
+    "TruthLogWriter", "edge_series", "flying_mask", "has_data_row", "load_trajectory", "read_csv",
+    "read_edges", "read_events", "read_segments", "read_summary", "summarize", "summarize_segments",
+    "validate_segments", "waypoint_times", "write_commands_csv", "write_edges_csv", "write_segments", "write_summary",
     "write_trajectory_csv",
 ]

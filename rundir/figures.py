@@ -13,7 +13,7 @@ May import: the standard library, numpy, :mod:`rundir`. Never imports anything e
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -111,6 +111,117 @@ def summarize(traj: Trajectory, spec: FigureSpec, *, t_engage_s: float, t_end_s:
         "max_speed_m_s": float(speed.max()) if len(speed) else 0.0,
         "human_input_s": float(human_input_s),
         "feedforward": spec.feedforward,
+        "source": source,
+        "t_engage_s": float(t_engage_s),
+    }
+
+
+def _segment_spec(spec: FigureSpec, seg: dict[str, Any]) -> FigureSpec:
+    """``spec`` with a segment's graph and bounds (segments.json): its edges, d* and the bounds it restarted."""
+    if seg["upper_bound"] != "corrected":
+        # edge_series draws eq. 17 corrected only; the as-printed bound is negative at t = 0 (refused by check)
+        raise ValueError(f"segment {seg['index']}: upper_bound {seg['upper_bound']!r} cannot be judged, only "
+                         f"'corrected' (eq. 17, ERRATA)")
+    e = np.asarray(seg["edges"], dtype=np.intp).reshape(-1, 2)
+    return replace(spec, edge_i=e[:, 0], edge_j=e[:, 1], d_star_m=np.asarray(seg["d_star_m"], dtype=float),
+                   d_low_m=float(seg["d_low_m"]), d_up_m=float(seg["d_up_m"]), rho_inf_m=float(seg["rho_inf_m"]),
+                   lambda_per_s=float(seg["lambda_per_s"]))
+
+
+def flying_mask(t_s: np.ndarray, segments_doc: dict[str, Any]) -> np.ndarray:
+    """(T, n) bool: which vehicles fly the formation at mission time ``t_s`` (T,): those of the latest
+    segment with t0_s <= t, less any whose loss (``losses`` t_s) came at or before t. Before the first
+    segment's t0_s nobody is counted (all False)."""
+    n = int(segments_doc["n"])
+    segs = segments_doc["segments"]
+    t0 = np.array([s["t0_s"] for s in segs], dtype=float)
+    k = np.searchsorted(t0, t_s, side="right") - 1  # (T,) the segment of each time, -1 before the first
+    member = np.zeros((len(segs) + 1, n), dtype=bool)  # row len(segs) (= index -1): nobody
+    for s in segs:
+        member[s["index"], s["vehicles"]] = True
+    mask = member[k]
+    for loss in segments_doc["losses"]:
+        mask[t_s >= float(loss["t_s"]), int(loss["id"])] = False
+    return mask
+
+
+def summarize_segments(traj: Trajectory, spec: FigureSpec, segments_doc: dict[str, Any], *, t_engage_s: float,
+                       t_end_s: float | None, source: str, contact_distance_m: float) -> dict[str, Any]:
+    """The figures of a run that may have re-planned after lost vehicles (issue 15), segment by segment.
+
+    ``traj`` in its own clock, ``t_engage_s`` the time in it of mission time 0 (0 for the ground
+    station's trajectory, summary.json ``t_engage_vehicle_s`` for the simulator's truth), ``t_end_s``
+    the end of the judged window in the same clock (None: the trajectory's end); ``segments_doc`` a
+    checked segments.json (:func:`rundir.readers.read_segments`, mission time); ``spec`` gives the
+    obstacles, waypoints and tolerance (its graph and bounds are replaced by each segment's).
+
+    - per segment: the bound ratio max |e| / rho of the segment's edges against the segment's bounds
+      restarted at its t0_s (rho(t - t0_s), eqs. 16-17), over [t0_s, t_end_s] (t_end_s null, or past
+      the window: the window's end); null when the window holds fewer than 2 samples of it or a
+      position of one of its vehicles is missing (NaN) there;
+    - ``bound_breaches``: segments whose max ratio >= 1;
+    - ``min_pair_distance_m`` over every pair of vehicles of the trajectory, lost ones included while
+      they are in it (NaN rows skipped), over the whole window; its margin over ``contact_distance_m``;
+    - ``waypoints_reached_s`` (mission time) by the centroid of the vehicles flying at each time
+      (:func:`flying_mask`), the waypoint order continuing across segments (the rule of
+      :func:`waypoint_times`); ``mission_complete`` when every waypoint was reached.
+    """
+    if source not in ("truth", "estimate"):
+        raise ValueError(f"source must be 'truth' or 'estimate', got {source!r}")
+    n = int(segments_doc["n"])
+    if traj.positions_m.shape[1] != n:
+        raise ValueError(f"the trajectory has {traj.positions_m.shape[1]} vehicles, segments.json n = {n}")
+    t_end = float(traj.t_s[-1]) if t_end_s is None else float(t_end_s)
+    sel = (traj.t_s >= t_engage_s - 1e-9) & (traj.t_s <= t_end + 1e-9)
+    if sel.sum() < 2:
+        raise ValueError(f"the trajectory has fewer than 2 samples between t = {t_engage_s:.2f} s and {t_end:.2f} s")
+    t = traj.t_s[sel] - t_engage_s  # mission time
+    p = traj.positions_m[sel]
+    t_last = float(t[-1])
+
+    per: list[dict[str, Any]] = []
+    for seg in segments_doc["segments"]:
+        t0 = float(seg["t0_s"])
+        end = t_last if seg["t_end_s"] is None else min(float(seg["t_end_s"]), t_last)
+        w = (t >= t0 - 1e-9) & (t <= end + 1e-9)
+        row: dict[str, Any] = {"index": seg["index"], "t0_s": t0, "t_end_s": end, "vehicles": list(seg["vehicles"]),
+                               "leader": seg["leader"], "outcome": seg["outcome"], "edges": len(seg["edges"]),
+                               "samples": int(w.sum()), "max_bound_ratio": None, "worst_edge": None}
+        if w.sum() >= 2 and np.isfinite(p[w][:, seg["vehicles"]]).all():
+            sspec = _segment_spec(spec, seg)
+            _, e, rl, ru = edge_series(t[w] - t0, p[w], sspec)  # bounds restarted: a new t = 0 at t0
+            ratio = np.where(e >= 0, e / ru, -e / rl)
+            k = np.unravel_index(int(np.nanargmax(ratio)), ratio.shape)
+            row["max_bound_ratio"] = float(ratio[k])
+            row["worst_edge"] = [int(sspec.edge_i[k[1]]), int(sspec.edge_j[k[1]])]
+            row["worst_t_s"] = float(t[w][k[0]])
+        per.append(row)
+    ratios = [r["max_bound_ratio"] for r in per if r["max_bound_ratio"] is not None]
+
+    a, b = np.triu_indices(n, 1)
+    pair = np.linalg.norm(p[:, a] - p[:, b], axis=-1)
+    min_pair = float(np.nanmin(pair)) if np.isfinite(pair).any() else None
+    flying = flying_mask(t, segments_doc)
+    count = flying.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = np.where(flying[..., None], p, 0.0).sum(axis=1) / count[:, None]  # NaN when nobody flies
+    wp = waypoint_times(t, centroid, spec.waypoints_m, spec.waypoint_tolerance_m)
+    last = segments_doc["segments"][-1]
+    lost_ids = sorted({int(x["id"]) for x in segments_doc["losses"]})
+    return {
+        "segments": per,
+        "replans": len(segments_doc["segments"]) - 1,
+        "bound_breaches": sum(r >= 1.0 for r in ratios),
+        "max_bound_ratio": max(ratios) if ratios else None,
+        "min_pair_distance_m": min_pair,
+        "contact_distance_m": float(contact_distance_m),
+        "contact_margin_m": None if min_pair is None else min_pair - float(contact_distance_m),
+        "waypoints_reached_s": wp,
+        "mission_complete": all(x is not None for x in wp),
+        "lost": lost_ids,
+        "vehicles_final": len([v for v in last["vehicles"] if v not in lost_ids]),
+        "final": segments_doc["final"],
+        "duration_s": t_last,
         "source": source,
         "t_engage_s": float(t_engage_s),
     }

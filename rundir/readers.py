@@ -3,7 +3,9 @@
 - :func:`load_trajectory`: trajectory.csv to (T,) times and (T, n, 3) positions, keeping only the
   times at which every vehicle has a row (the figures, the demo, ``formation bench faults``);
 - :func:`read_csv`: strict, by column name, errors naming the file and line (``formation report``);
+  :func:`read_edges`: edges.csv with its ``segment`` column (0 in files written before it);
 - :func:`read_summary`: summary.json as a dict; :func:`read_events`: events.jsonl as dicts;
+- :func:`read_segments`: segments.json, its structure checked (:func:`validate_segments`);
 - :func:`has_data_row`: whether a CSV holds more than its header.
 
 May import: the standard library, numpy, :mod:`rundir`. Never imports anything else of ours.
@@ -12,6 +14,7 @@ May import: the standard library, numpy, :mod:`rundir`. Never imports anything e
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from rundir.schema import TRAJECTORY
+from rundir.schema import EDGES, TRAJECTORY
 
 
 class RunDataError(ValueError):
@@ -118,6 +121,26 @@ def read_csv(path: str | Path, required: Sequence[str], allow_no_rows: bool = Fa
     return {name: data[:, k] for name, k in zip(required, cols, strict=True)}
 
 
+def read_edges(path: str | Path, allow_no_rows: bool = False) -> dict[str, np.ndarray]:
+    """edges.csv by column (:data:`rundir.schema.EDGES`, strict like :func:`read_csv`). A file written
+    before the ``segment`` column existed (its header is the other columns exactly) reads as segment 0
+    throughout; any other header must hold every column."""
+    p = Path(path)
+    cols = read_csv(p, EDGES.columns[:-1], allow_no_rows=allow_no_rows)
+    try:
+        with p.open(encoding="utf-8") as fh:
+            header = [h.strip() for h in fh.readline().split(",")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RunDataError(p, f"cannot read file: {exc}") from exc
+    if header == list(EDGES.columns[:-1]):
+        return {**cols, "segment": np.zeros(len(cols["t_s"]))}
+    full = read_csv(p, EDGES.columns, allow_no_rows=allow_no_rows)
+    seg = full["segment"]
+    if np.any(seg != np.rint(seg)) or np.any(seg < 0):
+        raise RunDataError(p, "column 'segment' must hold non-negative integers (segments.json indices)")
+    return full
+
+
 def _raise_first_bad_row(p: Path, header: list[str], rows: list[tuple[int, str]]) -> None:
     for line_no, ln in rows:
         fields = ln.split(",")
@@ -141,6 +164,151 @@ def read_summary(path: str | Path) -> dict[str, Any]:
     if not isinstance(summary, dict):
         raise RunDataError(p, "must hold a JSON object")
     return summary
+
+
+SEGMENT_OUTCOMES = ("initial", "kept", "resolved", "reshaped")
+"""The ``outcome`` of a segment: the first one is "initial", every later one a flyable re-plan
+(:mod:`control.replan`; a "land" re-plan ends the run and starts no segment)."""
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def validate_segments(doc: Any, path: str | Path) -> None:
+    """Check a segments.json document (:data:`rundir.schema.SEGMENTS_JSON`) against its format.
+
+    Raises RunDataError naming ``path`` and the key: a missing or mistyped key, a vehicle index outside
+    0..n-1, a leader that is not the first of its vehicles, an edge whose ends do not both fly the
+    segment, a d* per edge missing, segments out of order (``index`` = position, ``t0_s`` increasing,
+    ``t_end_s`` not before ``t0_s``), or a ``final`` that is neither "completed" nor "land_all: ...".
+    """
+    def fail(key: str, problem: str) -> RunDataError:
+        return RunDataError(path, f"{key}: {problem}")
+
+    if not isinstance(doc, dict):
+        raise RunDataError(path, "must hold a JSON object")
+    for key in ("n", "segments", "losses", "final"):
+        if key not in doc:
+            raise fail(key, "missing")
+    n = doc["n"]
+    if not _is_int(n) or n < 1:
+        raise fail("n", f"must be a positive integer, got {n!r}")
+
+    def index(key: str, v: Any) -> int:
+        if not _is_int(v) or not 0 <= v < n:
+            raise fail(key, f"must be a vehicle index 0..{n - 1}, got {v!r}")
+        return int(v)
+
+    def number(key: str, v: Any, nullable: bool = False) -> None:
+        if v is None and nullable:
+            return
+        if not _is_num(v):
+            raise fail(key, f"must be a finite number{' or null' if nullable else ''}, got {v!r}")
+
+    segs = doc["segments"]
+    if not isinstance(segs, list) or not segs:
+        raise fail("segments", "must be a non-empty list")
+    fields = ("index", "t0_s", "t_end_s", "vehicles", "leader", "edges", "d_star_m", "d_low_m", "d_up_m",
+              "rho_inf_m", "lambda_per_s", "upper_bound", "outcome", "lost", "reason")
+    prev_t0 = -math.inf
+    for k, seg in enumerate(segs):
+        at = f"segments[{k}]"
+        if not isinstance(seg, dict):
+            raise fail(at, "must be an object")
+        missing = [f for f in fields if f not in seg]
+        if missing:
+            raise fail(f"{at}.{missing[0]}", "missing")
+        if seg["index"] != k or not _is_int(seg["index"]):
+            raise fail(f"{at}.index", f"must be {k} (its position in the list), got {seg['index']!r}")
+        number(f"{at}.t0_s", seg["t0_s"])
+        number(f"{at}.t_end_s", seg["t_end_s"], nullable=True)
+        if seg["t0_s"] <= prev_t0:
+            raise fail(f"{at}.t0_s", f"must be after the previous segment's t0_s {prev_t0}, got {seg['t0_s']}")
+        prev_t0 = seg["t0_s"]
+        if seg["t_end_s"] is not None and seg["t_end_s"] < seg["t0_s"]:
+            raise fail(f"{at}.t_end_s", f"{seg['t_end_s']} is before t0_s {seg['t0_s']}")
+        veh = seg["vehicles"]
+        if not isinstance(veh, list) or len(veh) < 2:
+            raise fail(f"{at}.vehicles", f"must list at least 2 vehicles (a formation), got {veh!r}")
+        vs = [index(f"{at}.vehicles", v) for v in veh]
+        if len(set(vs)) != len(vs):
+            raise fail(f"{at}.vehicles", f"lists a vehicle twice: {veh}")
+        if index(f"{at}.leader", seg["leader"]) != vs[0]:
+            raise fail(f"{at}.leader", f"{seg['leader']} must be the first of vehicles {veh}")
+        edges, d_star = seg["edges"], seg["d_star_m"]
+        if not isinstance(edges, list) or not edges:
+            raise fail(f"{at}.edges", "must be a non-empty list of [i, j] pairs")
+        for e in edges:
+            if (not isinstance(e, list) or len(e) != 2 or not all(_is_int(x) for x in e) or e[0] == e[1]
+                    or e[0] not in vs or e[1] not in vs):
+                raise fail(f"{at}.edges", f"{e!r} is not a pair [i, j] of two distinct vehicles of {veh}")
+        if not isinstance(d_star, list) or len(d_star) != len(edges) or not all(_is_num(d) and d > 0 for d in d_star):
+            raise fail(f"{at}.d_star_m", f"must hold one positive distance per edge ({len(edges)}), got {d_star!r}")
+        for key in ("d_low_m", "d_up_m", "rho_inf_m", "lambda_per_s"):
+            number(f"{at}.{key}", seg[key])
+        if seg["upper_bound"] not in ("corrected", "as_printed"):
+            raise fail(f"{at}.upper_bound", f"must be 'corrected' or 'as_printed', got {seg['upper_bound']!r}")
+        if seg["outcome"] not in SEGMENT_OUTCOMES:
+            raise fail(f"{at}.outcome", f"must be one of {', '.join(SEGMENT_OUTCOMES)}, got {seg['outcome']!r}")
+        if (k == 0) != (seg["outcome"] == "initial"):
+            raise fail(f"{at}.outcome", "'initial' is the first segment's outcome and only its")
+        if not isinstance(seg["lost"], list):
+            raise fail(f"{at}.lost", f"must be a list of vehicle indices, got {seg['lost']!r}")
+        lost = {index(f"{at}.lost", v) for v in seg["lost"]}
+        if lost & set(vs):
+            raise fail(f"{at}.lost", f"vehicles {sorted(lost & set(vs))} are both lost and flying")
+        if not isinstance(seg["reason"], str):
+            raise fail(f"{at}.reason", "must be a string")
+    losses = doc["losses"]
+    if not isinstance(losses, list):
+        raise fail("losses", "must be a list")
+    for k, loss in enumerate(losses):
+        at = f"losses[{k}]"
+        if not isinstance(loss, dict):
+            raise fail(at, "must be an object")
+        for key in ("id", "sysid", "t_s", "reason", "landed_t_s"):
+            if key not in loss:
+                raise fail(f"{at}.{key}", "missing")
+        index(f"{at}.id", loss["id"])
+        if not _is_int(loss["sysid"]) or not 1 <= loss["sysid"] <= 255:
+            raise fail(f"{at}.sysid", f"must be a MAVLink system id 1..255, got {loss['sysid']!r}")
+        number(f"{at}.t_s", loss["t_s"])
+        number(f"{at}.landed_t_s", loss["landed_t_s"], nullable=True)
+        if not isinstance(loss["reason"], str):
+            raise fail(f"{at}.reason", "must be a string")
+    final = doc["final"]
+    if not isinstance(final, str) or not (final == "completed" or final.startswith("land_all")):
+        raise fail("final", f"must be 'completed' or 'land_all: <reason>', got {final!r}")
+
+
+def read_segments(path: str | Path) -> dict[str, Any]:
+    """segments.json as a dict, its structure checked (:func:`validate_segments`); RunDataError (with
+    the line for bad JSON) on a missing file, invalid JSON or content that breaks the format."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RunDataError(p, "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RunDataError(p, f"cannot read file: {exc}") from exc
+    try:
+        # strict JSON: NaN and Infinity are refused (the writer never writes them)
+        doc = json.loads(text, parse_constant=_refuse_constant)
+    except json.JSONDecodeError as exc:
+        raise RunDataError(p, f"not valid JSON: {exc.msg}", exc.lineno) from exc
+    except ValueError as exc:
+        raise RunDataError(p, str(exc)) from exc
+    validate_segments(doc, p)
+    return doc
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"not strict JSON: {name}")
 
 
 def read_events(path: str | Path) -> list[dict[str, Any]]:

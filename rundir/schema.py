@@ -43,11 +43,15 @@ TRAJECTORY = CsvFile("trajectory.csv", ("t_s", "id", "x_m", "y_m", "z_m"))
 Read by :func:`rundir.readers.load_trajectory` (figures, demo, bench) and ``formation report``.
 """
 
-EDGES = CsvFile("edges.csv", ("t_s", "i", "j", "distance_m", "error_m", "rho_low_m", "rho_up_m"))
+EDGES = CsvFile("edges.csv", ("t_s", "i", "j", "distance_m", "error_m", "rho_low_m", "rho_up_m", "segment"))
 """Per formation edge (i, j) and logged time of the engaged window: the distance, the error
 e = distance - d*, and the prescribed bounds -rho_low < e < rho_up (rho_low stored as a magnitude).
+``segment`` (integer) is the index into :data:`SEGMENTS_JSON` ``segments`` of the formation the row
+belongs to: after a re-plan (``safety.on_vehicle_loss: continue``) the edges, d* and bounds are the
+new segment's, its bounds restarted at its ``t0_s``; 0 for a run that never re-planned.
 Mission time, 0 = engagement. Written by the ground station (its estimates), ``formation simulate``
-and the demo (both from the truth); read by ``formation report`` (the edge-error plot)."""
+and the demo (both from the truth); read by ``formation report`` (the edge-error plot; files written
+before the ``segment`` column existed read as segment 0)."""
 
 COMMANDS = CsvFile("commands.csv", ("t_s", "id", "vx_m_s", "vy_m_s", "vz_m_s",
                                     "human_x_m_s", "human_y_m_s", "human_z_m_s", "human_weight"))
@@ -61,6 +65,21 @@ SUMMARY_JSON = "summary.json"
 the ground station, "truth" from ``formation simulate`` and the demo) and what each writer adds
 (the ground station: ``t_engage_vehicle_s``, ``t_land_s``, exit reason, link counters). Read by the
 demo, ``formation report`` (the table), ``formation bench faults`` and the benchmarks."""
+
+SEGMENTS_JSON = "segments.json"
+"""Strict JSON, written by ``formation gcs --run-dir`` (one segment when no vehicle was lost): the
+formation segments of the run, one per re-plan after a lost vehicle (``safety.on_vehicle_loss``).
+``n`` vehicles; ``segments`` in order, each with ``index``, ``t0_s`` and ``t_end_s`` (mission time of
+the ground station, 0 = engagement; ``t_end_s`` null: until the run's end), ``vehicles`` (original
+indices 0..n-1 flying the formation, its ``leader`` first), ``edges`` (original indices) with their
+``d_star_m``, the scenario's bounds ``d_low_m``, ``d_up_m``, ``rho_inf_m``, ``lambda_per_s``,
+``upper_bound`` (restarted at ``t0_s``: rho(t - t0_s) of eqs. 16-17), ``outcome`` ("initial", "kept",
+"resolved", "reshaped"), ``lost`` (cumulative) and ``reason``; ``losses``, each with ``id``,
+``sysid``, ``t_s``, ``reason`` and ``landed_t_s`` (null: never confirmed landed); ``final``
+("completed" or "land_all: <reason>"). Written by :func:`rundir.writers.write_segments`, read (and
+validated) by :func:`rundir.readers.read_segments`: ``formation report`` (re-plan lines, per-segment
+bounds, lost vehicles' paths) and ``formation bench faults`` (figures per segment,
+:func:`rundir.figures.summarize_segments`)."""
 
 EVENTS_LOG = "events.log"
 """The ground station's text log, one line per phase transition and safety action with its reason,

@@ -5,7 +5,8 @@
   simulator leaves only complete rows;
 - :func:`write_trajectory_csv`, :func:`write_edges_csv`, :func:`write_commands_csv`: whole tables at
   once from arrays (``formation simulate``, the demo's truth run);
-- :func:`write_summary`: ``summary.json`` (every writer).
+- :func:`write_summary`: ``summary.json`` (every writer); :func:`write_segments`: ``segments.json``
+  (the ground station).
 
 The float formats are part of the files and differ by writer (the ground station writes ``t_s`` with
 4 decimals, the simulator and the table writers with 3); they are kept as they always were.
@@ -23,6 +24,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from rundir.readers import validate_segments
 from rundir.schema import COMMANDS, EDGES, EVENTS_JSONL, EVENTS_LOG, SCENARIO_YAML, TELEMETRY_TLOG, TRAJECTORY
 from rundir.tlog import TlogWriter
 
@@ -59,10 +61,12 @@ class RunDirWriter:
                                  for k, p in enumerate(positions)))
 
     def edges(self, t_s: float, edge_i: np.ndarray, edge_j: np.ndarray, distance_m: np.ndarray,
-              error_m: np.ndarray, rho_low_m: np.ndarray, rho_up_m: np.ndarray) -> None:
-        """edges.csv rows at mission time ``t_s``: one per edge, all arrays (m,)."""
+              error_m: np.ndarray, rho_low_m: np.ndarray, rho_up_m: np.ndarray, *, segment: int = 0) -> None:
+        """edges.csv rows at mission time ``t_s``: one per edge, all arrays (m,); ``segment`` the index
+        into segments.json of the formation flown (0 until a re-plan)."""
+        seg = _segment_index(segment)
         self._edges.write("".join(
-            f"{t_s:.4f},{i},{j},{d:.4f},{e:.4f},{rl:.4f},{ru:.4f}\n"
+            f"{t_s:.4f},{i},{j},{d:.4f},{e:.4f},{rl:.4f},{ru:.4f},{seg}\n"
             for i, j, d, e, rl, ru in zip(edge_i, edge_j, distance_m, error_m, rho_low_m, rho_up_m, strict=True)))
 
     def commands(self, t_s: float, v_enu: np.ndarray, human_u: np.ndarray, weight: float) -> None:
@@ -83,6 +87,13 @@ class RunDirWriter:
             if not f.closed:
                 f.close()
         self.tlog.close()
+
+
+def _segment_index(segment: int) -> int:
+    # bool is an int in Python: refuse it with the rest, an index must be a plain non-negative integer
+    if isinstance(segment, bool) or not isinstance(segment, (int, np.integer)) or segment < 0:
+        raise ValueError(f"segment must be a non-negative integer, got {segment!r}")
+    return int(segment)
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -149,15 +160,22 @@ def write_trajectory_csv(path: str | Path, t_s: np.ndarray, positions_m: np.ndar
 
 def write_edges_csv(path: str | Path, t_s: np.ndarray, edge_i: np.ndarray, edge_j: np.ndarray,
                     distance_m: np.ndarray, error_m: np.ndarray, rho_low_m: np.ndarray,
-                    rho_up_m: np.ndarray) -> None:
+                    rho_up_m: np.ndarray, segment: np.ndarray | None = None) -> None:
     """edges.csv from ``t_s`` (T,), the edges ``edge_i``, ``edge_j`` (m,) and per time and edge (T, m)
-    the distance, the error and the bounds."""
+    the distance, the error and the bounds; ``segment`` (T,) the segments.json index per time
+    (None: 0 throughout, a run without re-plans)."""
     t = np.asarray(t_s)
     m = len(edge_i)
+    if segment is None:
+        seg = np.zeros(len(t), dtype=int)
+    else:
+        seg = np.asarray(segment)
+        if seg.shape != t.shape or not np.issubdtype(seg.dtype, np.integer) or (seg < 0).any():
+            raise ValueError(f"segment must be non-negative integers of shape {t.shape}, got {seg.dtype} {seg.shape}")
     rows = np.column_stack([np.repeat(t, m), np.tile(edge_i, len(t)), np.tile(edge_j, len(t)),
                             np.asarray(distance_m).ravel(), np.asarray(error_m).ravel(),
-                            np.asarray(rho_low_m).ravel(), np.asarray(rho_up_m).ravel()])
-    _savetxt(Path(path), EDGES.header, rows, ["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f"])
+                            np.asarray(rho_low_m).ravel(), np.asarray(rho_up_m).ravel(), np.repeat(seg, m)])
+    _savetxt(Path(path), EDGES.header, rows, ["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f", "%d"])
 
 
 def write_commands_csv(path: str | Path, t_s: np.ndarray, velocity_m_s: np.ndarray, human_m_s: np.ndarray,
@@ -175,3 +193,11 @@ def write_commands_csv(path: str | Path, t_s: np.ndarray, velocity_m_s: np.ndarr
 def write_summary(path: str | Path, summary: dict[str, Any]) -> None:
     """Strict JSON (no NaN or Infinity): a figure that cannot be computed is null."""
     Path(path).write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+
+
+def write_segments(path: str | Path, doc: dict[str, Any]) -> None:
+    """segments.json (:data:`rundir.schema.SEGMENTS_JSON`), strict JSON. The document is validated
+    first (:func:`rundir.readers.validate_segments`: RunDataError naming the key), so a writer cannot
+    leave a file its readers refuse; nothing is written then."""
+    validate_segments(doc, str(path))
+    Path(path).write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")

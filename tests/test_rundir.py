@@ -91,7 +91,7 @@ def test_table_writers_and_summary(tmp_path: Path) -> None:
                                                                           "0.000,1,3.0000,4.0000,5.0000"]
     rundir.write_edges_csv(tmp_path / EDGES.name, t, np.array([1]), np.array([0]), np.ones((2, 1)),
                            np.zeros((2, 1)), np.ones((2, 1)), np.ones((2, 1)))
-    assert (tmp_path / EDGES.name).read_text().splitlines()[2] == "0.050,1,0,1.00000,0.00000,1.00000,1.00000"
+    assert (tmp_path / EDGES.name).read_text().splitlines()[2] == "0.050,1,0,1.00000,0.00000,1.00000,1.00000,0"
     rundir.write_commands_csv(tmp_path / COMMANDS.name, t, np.zeros((2, 2, 3)), np.ones((2, 3)), np.ones(2))
     assert rundir.has_data_row(tmp_path / COMMANDS.name)
     rundir.write_summary(tmp_path / SUMMARY_JSON, {"a": None})

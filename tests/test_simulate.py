@@ -68,7 +68,7 @@ def test_run_directory_files(runs) -> None:
     scenario, result = runs["scenario1"]
     d = result.out_dir
     assert (d / "trajectory.csv").read_text().splitlines()[0] == "t_s,id,x_m,y_m,z_m"
-    assert (d / "edges.csv").read_text().splitlines()[0] == "t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m"
+    assert (d / "edges.csv").read_text().splitlines()[0] == "t_s,i,j,distance_m,error_m,rho_low_m,rho_up_m,segment"
     assert (d / "commands.csv").read_text().splitlines()[0].startswith("t_s,id,vx_m_s,vy_m_s,vz_m_s,human_x_m_s")
     summary = json.loads((d / "summary.json").read_text())
     for key in ("mission_complete", "waypoints_reached_s", "duration_s", "max_bound_ratio", "final_edge_error_max_m",

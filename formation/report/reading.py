@@ -14,7 +14,19 @@ from typing import Any
 
 import numpy as np
 
-from rundir import COMMANDS, EDGES, SCENARIO_YAML, SUMMARY_JSON, TRAJECTORY, RunDataError, read_csv, read_summary
+from rundir import (
+    COMMANDS,
+    EDGES,
+    SCENARIO_YAML,
+    SEGMENTS_JSON,
+    SUMMARY_JSON,
+    TRAJECTORY,
+    RunDataError,
+    read_csv,
+    read_edges,
+    read_segments,
+    read_summary,
+)
 from scenario import Scenario, load_scenario
 
 
@@ -40,11 +52,13 @@ class RunData:
     edge_distance: np.ndarray | None = None
     rho_low: np.ndarray | None = None  # (Te, E) m, magnitude: the lower bound is -rho_low
     rho_up: np.ndarray | None = None
+    edge_segment: np.ndarray | None = None  # (Te,) int, index into segments["segments"] (0 without re-plans)
     command_times: np.ndarray | None = None  # (Tc,)
     commands: np.ndarray | None = None  # (Tc, n, 3) m/s, columns ordered like ids
     human: np.ndarray | None = None  # (Tc, 3) m/s, raw human input u(t)
     human_weight: np.ndarray | None = None  # (Tc,) r(p)
     summary: dict[str, Any] | None = None
+    segments: dict[str, Any] | None = None  # segments.json, checked; None when absent
     scenario: Scenario | None = None
     notes: list[str] = field(default_factory=list)  # what is missing and what that removes
 
@@ -106,7 +120,7 @@ def load_run(run_dir: str | Path) -> RunData:
     # a header-only optional file is what a run that stopped before engagement leaves: say so and
     # draw the rest rather than refuse the whole report
     ep = d / EDGES.name
-    ec = read_csv(ep, EDGES.columns, allow_no_rows=True) if ep.exists() else None
+    ec = read_edges(ep, allow_no_rows=True) if ep.exists() else None
     if ec is not None and len(ec["t_s"]) == 0:
         notes.append(f"{EDGES.name} has no data rows: no edge-error plot")
     elif ec is not None:
@@ -120,6 +134,9 @@ def load_run(run_dir: str | Path) -> RunData:
         run.edge_error, run.edge_distance = arr[..., 0], arr[..., 1]
         # the file may store the lower bound as a magnitude (paper: -rho_low < e) or signed
         run.rho_low, run.rho_up = np.abs(arr[..., 2]), arr[..., 3]
+        # one segment per logged time (every edge row of a time belongs to the formation then flown)
+        _, first = np.unique(ec["t_s"], return_index=True)
+        run.edge_segment = ec["segment"][first].astype(int)
     else:
         notes.append(f"{EDGES.name} is missing: no edge-error plot, snapshot edges from {SCENARIO_YAML}")
 
@@ -144,6 +161,14 @@ def load_run(run_dir: str | Path) -> RunData:
         run.summary = read_summary(sp)
     else:
         notes.append(f"{SUMMARY_JSON} is missing: no table of figures")
+
+    gp = d / SEGMENTS_JSON
+    if gp.exists():  # only a run that may have re-planned has one; without it the report is as before
+        run.segments = read_segments(gp)
+        count = len(run.segments["segments"])
+        if run.edge_segment is not None and len(run.edge_segment) and int(run.edge_segment.max()) >= count:
+            raise RunDataError(ep, f"column 'segment' names segment {int(run.edge_segment.max())}, but "
+                                   f"{SEGMENTS_JSON} has {count}")
 
     yp = d / SCENARIO_YAML
     if yp.exists():
