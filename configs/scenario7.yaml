@@ -1,0 +1,126 @@
+# Scenario 7 (ours, issue 15): seven quadrotors in a pentagonal bipyramid that fly on after losing vehicles
+# (safety.on_vehicle_loss: continue). Same airframe, position noise and safety timing as scenario 1; a
+# different formation, graph, obstacles and waypoints.
+# - formation: a pentagonal bipyramid. The leader 0 and vehicle 6 are its two apexes, h = 1.55 m either side
+#   of the pentagon's plane; followers 1-5 the pentagon, circumradius rho = 2.7 m. Pair distances: apex to
+#   pentagon sqrt(rho^2 + h^2) = sqrt(7.29 + 2.4025) = 3.113 m, apex to apex 2h = 3.1 m, pentagon side
+#   2 rho sin 36 deg = 3.174 m, pentagon diagonal 2 rho sin 72 deg = 5.136 m (not an edge).
+#   Why this shape: BOTH apexes hold every other vehicle within 3.113 m, so when the leader is lost its
+#   successor (vehicle 6, formation.successors) leads the same shape with no reshaping inside the same
+#   r_c; and losing a pentagon vertex leaves both apexes in place.
+#   The bipyramid's axis is tilted 60 deg from the horizontal (rotation about y), so that no two vehicles
+#   stand on the ground at nearly the same (x, y): they take off from under their hover positions, and the
+#   closest two are 1.55 m apart there (with a horizontal axis the pentagon projects onto one line, 0.98 m).
+# - graph: the bipyramid's surface (10 apex-pentagon edges + the 5 pentagon sides = 15 = 3n - 6: minimally
+#   rigid, a triangulated convex polyhedron) PLUS the apex-apex edge (6, 0): 16 edges, one redundant. Without
+#   it the leader, joined only to the 5 coplanar pentagon vertices, has a flip: its mirror image through the
+#   pentagon's plane is vehicle 6's position (the same edge lengths; flip_ambiguity). Not the complete graph
+#   (21 edges) as in scenario 1: the pentagon diagonals (5.136 m) would need d_up >= 5.136 + rho_inf + slack and
+#   add nothing the apex-apex edge does not already fix. After a loss control.replan keeps the surviving edges
+#   when they pass every check, else re-solves a minimally rigid graph (tests/test_scenario7.py: one follower,
+#   then the leader).
+# - workspace: centre [20, 5, 12], three obstacles at other places and sizes than scenario 1, each raised so
+#   that, inflated by r_c = 4.7, it clears the raised floor: z - (r_m + r_c) > floor_z + r_c = 4.7.
+# - gains as scenario 1 (k_E = 0.05): the PPC loop gain k_E Xi^2 lambda_max(R R^T) with Xi = 2 / 0.421 on the
+#   flown bounds is 0.05 x 22.6 x 4.44 = 5.0 /s here (scenario 1: 5.6 /s, lambda_max 5), below the 12 /s that
+#   limit-cycled over MAVLink.
+name: scenario7
+description: Seven quadrotors, pentagonal bipyramid (leader and successor at the apexes), three waypoints, flies on after a lost vehicle.
+origin:
+  latitude_deg: 47.397742
+  longitude_deg: 8.545594
+  altitude_m: 488.0
+workspace:
+  center_m: [20.0, 5.0, 12.0]
+  radius_m: 40.0                 # wall minus r_c = 35.3 m; start and waypoints are at most 21.2 m from the centre
+  floor_z_m: 0.0
+  obstacles:
+    # eq. 7 spacing: every pair apart > 2 r_c + r_m + r_m' (9.4 + 4.0 = 13.4 m for obstacles 1-2): 17.0, 20.4, 19.7 m
+    - {center_m: [12.0, 8.0, 12.0], radius_m: 1.5}    # floor: 12 - (1.5 + 4.7) = 5.8 > 4.7
+    - {center_m: [24.0, -4.0, 13.0], radius_m: 2.5}   # floor: 13 - (2.5 + 4.7) = 5.8 > 4.7
+    - {center_m: [32.0, 14.0, 12.0], radius_m: 1.5}   # floor: 12 - (1.5 + 4.7) = 5.8 > 4.7
+formation:
+  # [i, j, d*_ij]; vehicle 0 is the leader (the upper apex), 6 the lower apex, 1-5 the pentagon in order
+  edges:
+    - [1, 0, 3.113278]           # apex 0 to the pentagon: sqrt(2.7^2 + 1.55^2)
+    - [2, 0, 3.113278]
+    - [3, 0, 3.113278]
+    - [4, 0, 3.113278]
+    - [5, 0, 3.113278]
+    - [6, 1, 3.113278]           # apex 6 to the pentagon: the same
+    - [6, 2, 3.113278]
+    - [6, 3, 3.113278]
+    - [6, 4, 3.113278]
+    - [6, 5, 3.113278]
+    - [1, 2, 3.174041]           # the pentagon's sides: 2 x 2.7 x sin 36 deg
+    - [2, 3, 3.174041]
+    - [3, 4, 3.174041]
+    - [4, 5, 3.174041]
+    - [5, 1, 3.174041]
+    - [6, 0, 3.1]                # apex to apex 2h: the redundant edge that removes the leader's flip
+  # hover positions relative to the leader: the bipyramid above (axis tilted 60 deg), rounded to 1 um
+  offsets_m:
+    - [0.0, 0.0, 0.0]
+    - [3.113269, 0.0, 0.007661]
+    - [1.497565, -2.567853, -0.925166]
+    - [-1.116699, -1.58702, -2.434512]
+    - [-1.116699, 1.58702, -2.434512]
+    - [1.497565, 2.567853, -0.925166]
+    - [1.55, 0.0, -2.684679]
+  # when the leader is lost, the lower apex leads: it holds every other vehicle within 3.113 m as the leader did
+  successors: [6]
+  # r_c >= d_i0 + rho_inf + vehicles.radius_m = 3.113 + 1.1 + 0.4 = 4.613 m, for the leader and for vehicle 6 alike
+  enclosing_radius_m: 4.7
+  # as scenario 1: 1.6 >= d_c 0.8 + u 0.679 + contact_margin 0.1 = 1.579 m (contact_distance: d_low - u = 0.921 >= 0.9)
+  d_low_m: 1.6
+  # eq. 17 slack d_up - d* - rho_inf = 6.7 - 3.174 - 1.1 = 2.426 m on the sides; 6.7 leaves a re-solved graph free
+  # to use a pentagon diagonal (5.136 < d_up - rho_inf = 5.6 m, admissible in control.replan)
+  d_up_m: 6.7
+  # as scenario 1 (law margin rho_inf - u = 0.421 m); eq. 16 slack d* - d_low - rho_inf = 3.1 - 1.6 - 1.1 = 0.4 m
+  # on the apex-apex edge, the shortest
+  rho_inf_m: 1.1
+  lambda_per_s: 0.2
+  k_e: 0.05                      # loop gain 5.0 /s (see the top)
+  feedforward: all
+navigation:
+  k: 8
+  k_nf: 0.75
+  normalize: true
+  max_speed_m_s: 2.0
+  slow_radius_m: 3.0
+  max_accel_m_s2: 1.0
+  waypoint_tolerance_m: 1.0
+  start_m: [0.0, 0.0, 7.0]       # the lowest vehicle (3, 4) 2.43 m, vehicle 6 2.68 m below: 4.3 m above the floor
+  waypoints_m:
+    - [18.0, 2.0, 9.0]           # 9.0 m from obstacle 1 (inflated 6.2 m), 9.4 m from obstacle 2 (7.2 m)
+    - [36.0, 4.0, 9.0]           # 11.2 m from obstacle 3 (6.2 m), 15.0 m from obstacle 2
+    - [26.0, 20.0, 10.0]         # 8.7 m from obstacle 3, 18.5 m from obstacle 1
+  hold_after_last_s: 12.0
+human:
+  max_speed_m_s: 1.5
+  frame: world
+  timeout_s: 0.5
+  deadband: 0.05
+  clearance_band_m: [0.5, 2.5]
+simulation:
+  rate_hz: 100
+  max_duration_s: 240            # about 55 m of waypoints at <= 2 m/s plus the 12 s hold, and the re-plans' holds
+  log_rate_hz: 20
+vehicles:
+  count: 7
+  system_ids: [1, 2, 3, 4, 5, 6, 7]
+  radius_m: 0.4                  # matches sim/hector_quadrotor.yaml airframe.radius_m, as scenario 1
+  position_sigma_m: 0.16         # as scenario 1: u = 3 sqrt(2) x 0.16 = 0.679 m
+  brake_accel_m_s2: 2.5          # as scenario 1: v_max/a_b = 3.0/2.5 = 1.2 s
+# S = min d* - rho_inf - d_c - u = 3.1 - 1.1 - 0.8 - 0.679 = 0.521 m: clearance beyond contact at steady state
+safety:
+  max_link_loss: 0.25            # as scenario 1
+  setpoint_timeout_s: 1.1        # blind_flight_gcs_lost: D = 0.2 x (1.1 + 3.0/2.5) = 0.46 m <= S = 0.521 m
+  stale_telemetry_s: 1.0         # detection_before_timeout: 1.0 + 1/20 = 1.05 s <= setpoint_timeout_s 1.1 s
+  max_relative_speed_m_s: 0.2    # blind_flight_vehicle_lost: D = 0.2 x 1.05 + 3.0/(2 x 20) = 0.285 m <= S
+  contact_margin_m: 0.1          # contact_distance: d_low - u = 1.6 - 0.679 = 0.921 >= 0.8 + 0.1 = 0.9 m
+  land_clearance_m: 3.0          # 3 - 0.679 = 2.321 >= 0.9 m, as scenario 1
+  # fly on over the rest after a lost vehicle (issue 15): re-plan, restart the bounds, resume the waypoint
+  on_vehicle_loss: continue
+  # the restarted bounds must contain every current edge error by 0.1 m (control.replan.restart_check)
+  restart_margin_m: 0.1
