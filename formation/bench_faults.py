@@ -42,13 +42,16 @@ from typing import Any
 
 import numpy as np
 
-from rundir import EVENTS_JSONL, EVENTS_LOG, SCENARIO_YAML, SUMMARY_JSON, TELEMETRY_TLOG, TRAJECTORY
+from rundir import EVENTS_JSONL, EVENTS_LOG, SCENARIO_YAML, SEGMENTS_JSON, SUMMARY_JSON, TELEMETRY_TLOG, TRAJECTORY
 
 FORMATION = str(Path(sys.executable).with_name("formation"))
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "configs" / "scenario1.yaml"
 FAULT_T_S = 45.0
 GUID_TIMEOUT_S = 3.0
+# issue 15's fault flights: the (first) loss 20 s after engagement, a second one 15 s later
+AFTER_ENGAGE_S = 20.0
+SECOND_LOSS_S = 15.0
 
 
 # gcs-stall: where to stall. Right after the first waypoint switch: there the leader's command swings
@@ -80,6 +83,10 @@ class Case:
     # the formation engaged; then SIGCONT. Such a case is always flown without lockstep (see run_case).
     stall_gcs_extra_s: float | None = None
     stall_at: str = STALL_AT
+    # a lost-vehicle case of issue 15: its faults' t_s count from ENGAGEMENT, not from the simulator's start
+    # (placed at run time from a probe flight's engagement time, see probe_engagement), and it flies with
+    # safety.on_vehicle_loss set in the run's scenario copy (--loss-mode: continue, land_all or both)
+    loss: bool = False
 
 
 CASES = {c.name: c for c in (
@@ -94,7 +101,22 @@ CASES = {c.name: c for c in (
     Case("gcs-stall", stall_gcs_extra_s=1.0),
     Case("gcs-stall-px4", sim_args=("--autopilot", "px4"), stall_gcs_extra_s=1.0),
     Case("signed", signed=True, must_complete=True),
+    # issue 15, flown with safety.on_vehicle_loss from --loss-mode; t_s = seconds after engagement
+    Case("continue-follower-silent", ({"t_s": AFTER_ENGAGE_S, "kind": "silent", "vehicle": 2},), faulty=2, loss=True),
+    Case("continue-leader-silent", ({"t_s": AFTER_ENGAGE_S, "kind": "silent", "vehicle": 0},), faulty=0, loss=True),
+    Case("continue-motor", ({"t_s": AFTER_ENGAGE_S, "kind": "motor", "vehicle": 3, "motor": 0,
+                             "thrust_factor": 0.3},), faulty=3, loss=True),
+    Case("continue-mode", ({"t_s": AFTER_ENGAGE_S, "kind": "mode", "vehicle": 1, "mode": "LOITER"},), faulty=1,
+         loss=True),
+    Case("continue-two-followers", ({"t_s": AFTER_ENGAGE_S, "kind": "silent", "vehicle": 2},
+                                    {"t_s": AFTER_ENGAGE_S + SECOND_LOSS_S, "kind": "silent", "vehicle": 4}),
+         faulty=2, loss=True),
+    # the 7-vehicle case of the issue (configs/scenario7.yaml): one follower, then the leader
+    Case("continue-follower-then-leader", ({"t_s": AFTER_ENGAGE_S, "kind": "silent", "vehicle": 3},
+                                           {"t_s": AFTER_ENGAGE_S + SECOND_LOSS_S, "kind": "silent", "vehicle": 0}),
+         faulty=3, loss=True),
 )}
+LOSS_MODES = ("continue", "land_all")
 
 
 @dataclass
@@ -111,14 +133,45 @@ class Result:
     reaction_s: float | None = None  # vehicle seconds from the fault to the ground station's hold
     abort_reason: str = ""
     exit_reason: str = ""
+    # lost-vehicle cases (issue 15)
+    loss_mode: str | None = None  # safety.on_vehicle_loss flown
+    fault_after_engage_s: float | None = None  # the first fault's simulated time minus this run's engagement
+    segment_breaches: int | None = None  # continue: segments whose truth max bound ratio >= 1 (restarted bounds)
+    replans: int | None = None  # continue: segments - 1 (segments.json)
+    vehicles_final: int | None = None  # continue: vehicles flying the last segment, less those lost after it
+    min_pair_margin_m: float = float("nan")  # min pair distance - contact distance 2 x vehicles.radius_m
+    judge_error: str = ""  # why the truth could not be judged per segment (e.g. no segments.json)
     details: dict[str, Any] = field(default_factory=dict)
 
 
-def write_scenario(path: Path, faults: tuple[dict, ...]) -> Path:
-    text = SCENARIO.read_text()
+def write_scenario(path: Path, faults: tuple[dict, ...], scenario: Path = SCENARIO,
+                   loss_mode: str | None = None) -> Path:
+    """The run's scenario copy: ``scenario`` byte for byte, with ``faults`` appended (simulated t_s) and,
+    when ``loss_mode`` is given, ``safety.on_vehicle_loss`` set to it (the line replaced, or added first
+    under ``safety:``). Raises ValueError when the scenario already scripts faults or the edit did not take."""
+    text = scenario.read_text()
+    if faults and re.search(r"^faults\s*:", text, flags=re.M):
+        raise ValueError(f"{scenario}: already scripts faults; the bench scripts its own")
+    if loss_mode is not None:
+        if loss_mode not in LOSS_MODES:
+            raise ValueError(f"loss_mode must be one of {LOSS_MODES}, got {loss_mode!r}")
+        line = re.compile(r"^(\s+)on_vehicle_loss\s*:.*$", flags=re.M)
+        if line.search(text):
+            text = line.sub(lambda m: f"{m.group(1)}on_vehicle_loss: {loss_mode}", text, count=1)
+        elif re.search(r"^safety\s*:\s*$", text, flags=re.M):
+            text = re.sub(r"^safety\s*:\s*$", f"safety:\n  on_vehicle_loss: {loss_mode}", text, count=1, flags=re.M)
+        else:
+            raise ValueError(f"{scenario}: no block 'safety:' to set on_vehicle_loss in")
     if faults:
-        text += "faults:\n" + "".join("  - " + json.dumps(f) + "\n" for f in faults)
+        text += ("" if text.endswith("\n") else "\n") + "faults:\n" + "".join("  - " + json.dumps(f) + "\n"
+                                                                            for f in faults)
     path.write_text(text)
+    if loss_mode is not None:
+        from scenario import load_scenario
+
+        got = load_scenario(path).safety.on_vehicle_loss
+        if got != loss_mode:
+            raise ValueError(f"{path}: safety.on_vehicle_loss reads {got!r} after setting it to {loss_mode!r}")
     return path
 
 
@@ -270,9 +323,79 @@ def _stall_figures(res: Result, g_dir: Path, traj: Any, events: list[dict], sc: 
         d["stall_min_pair_distance_m"] = float(dist.min())
 
 
+MAX_VEHICLES = 9  # vehicle ports base..base+8, the joystick on base+9: each run owns 10 ports
+
+
+def _fleet(sc_path: Path, count: int, work: Path, base_port: int, speedup: float, seed: int, lockstep: bool,
+           sim_args: tuple[str, ...] = (), key_args: tuple[str, ...] = ()
+           ) -> tuple[list[str], Any, list[int], int]:
+    """(simulator command, ground station command for a run-dir name, vehicle ports, joystick port)."""
+    if not 1 <= count <= MAX_VEHICLES:
+        raise ValueError(f"{count} vehicles: a run has 10 UDP ports (vehicles base..base+8, joystick base+9), "
+                         f"so 1..{MAX_VEHICLES} vehicles")
+    sim_cmd = [FORMATION, "sim", str(sc_path), "--count", str(count), "--speedup", str(speedup),
+               "--ports", "base", "--base-port", str(base_port), "--seed", str(seed), "--run-dir", str(work / "T"),
+               *sim_args, *key_args, *(["--lockstep"] if lockstep else [])]
+    joy_port = base_port + 9
+    ports = [base_port + k for k in range(count)]
+
+    def gcs_cmd(out: str) -> list[str]:
+        cmd = [FORMATION, "gcs", str(sc_path), "--run-dir", str(work / out), "--joystick",
+               f"udpin:127.0.0.1:{joy_port}"]
+        for p in ports:
+            cmd += ["--vehicle", f"udpout:127.0.0.1:{p}"]
+        return cmd + list(key_args) + (["--lockstep"] if lockstep else [])
+
+    return sim_cmd, gcs_cmd, ports, joy_port
+
+
+def probe_engagement(work: Path, base_port: int, speedup: float, *, scenario: Path = SCENARIO, seed: int = 1,
+                     lockstep: bool = True, timeout_s: float = 150.0) -> float:
+    """The simulated time (s since the simulator started) at which ``scenario``'s formation engages: a
+    fault-free flight up to the ground station's "-> engaged" line, then SIGTERM (it lands every vehicle
+    and writes summary.json with ``t_engage_vehicle_s``). The lost-vehicle cases place their faults from it
+    (:data:`AFTER_ENGAGE_S`): the simulator counts fault times from its start and never learns when the
+    ground station engaged, and take-off plus the flight to the hover positions take a scenario-, speed-up-
+    and lockstep-dependent while (22-23 s in lockstep at speed-up 8 with scenario 1, measured). Raises
+    RuntimeError when the probe does not engage."""
+    from scenario import load_scenario
+
+    work.mkdir(parents=True, exist_ok=True)
+    sc_path = write_scenario(work / SCENARIO_YAML, (), scenario)
+    sim_cmd, gcs_cmd, _, _ = _fleet(sc_path, load_scenario(sc_path).vehicles.count, work, base_port, speedup, seed,
+                                    lockstep)
+    with open(work / "sim.out", "w") as sim_out, open(work / "gcs.out", "w") as gcs_out:
+        sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
+        gcs: subprocess.Popen | None = None
+        try:
+            _wait_text(work / "sim.out", "Ctrl-C to stop", 60.0, sim)
+            gcs = subprocess.Popen(gcs_cmd("G"), stdout=gcs_out, stderr=subprocess.STDOUT)
+            engaged = _wait_text(work / "G" / EVENTS_LOG, "-> engaged", timeout_s, gcs)
+            gcs.terminate()  # SIGTERM: lands, disarms, writes summary.json
+            try:
+                gcs.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                pass
+        finally:
+            if gcs is not None:
+                _stop(gcs)
+            _stop(sim)
+    summary_path = work / "G" / SUMMARY_JSON
+    te = json.loads(summary_path.read_text()).get("t_engage_vehicle_s") if summary_path.exists() else None
+    if not engaged or te is None:
+        raise RuntimeError(f"the engagement probe in {work} did not engage (see {work / 'gcs.out'})")
+    return float(te)
+
+
 def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed: int = 1,
-             timeout_s: float = 150.0, lockstep: bool = True) -> Result:
+             timeout_s: float = 150.0, lockstep: bool = True, *, scenario: Path = SCENARIO,
+             loss_mode: str = "continue", engage_s: float | None = None) -> Result:
     """Fly one case in ``work`` (created) on UDP ports base_port..base_port+9; returns the figures.
+
+    ``scenario`` is flown with its own vehicle count (at most :data:`MAX_VEHICLES`). A ``loss`` case flies
+    with ``safety.on_vehicle_loss: loss_mode`` in the run's scenario copy and its faults at ``engage_s``
+    (the simulated engagement time, :func:`probe_engagement`) plus their t_s; ``continue`` runs are judged
+    from the truth segment by segment (:func:`_judge_segments`, on the ground station's segments.json).
 
     A ``stall_gcs_extra_s`` case always flies WITHOUT lockstep, whatever ``lockstep`` says: in lockstep the
     simulator's clock waits for a silent ground station, so a stopped one would stop the vehicles' time
@@ -283,11 +406,18 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
 
     if case.stall_gcs_extra_s is not None:
         lockstep = False
+    faults = case.faults
+    if case.loss:
+        if engage_s is None:
+            raise ValueError(f"case {case.name}: its faults count from engagement; pass engage_s (probe_engagement)")
+        faults = tuple({**f, "t_s": round(engage_s + float(f["t_s"]), 3)} for f in case.faults)
     work.mkdir(parents=True, exist_ok=True)
-    sc_path = write_scenario(work / SCENARIO_YAML, case.faults)
+    sc_path = write_scenario(work / SCENARIO_YAML, faults, scenario, loss_mode if case.loss else None)
     sc = load_scenario(sc_path)
-    res = Result(case.name)
+    n = sc.vehicles.count
+    res = Result(case.name, loss_mode=loss_mode if case.loss else None)
     res.details["lockstep"] = lockstep
+    res.details["faults"] = list(faults)
     key_args: list[str] = []
     key_file = work / "signing.key"
     if case.signed:
@@ -295,19 +425,8 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
 
         write_key(str(key_file), force=True)
         key_args = ["--key", str(key_file)]
-    sim_cmd = [FORMATION, "sim", str(sc_path), "--count", "5", "--speedup", str(speedup),
-               "--ports", "base", "--base-port", str(base_port), "--seed", str(seed), "--run-dir", str(work / "T"),
-               *case.sim_args, *key_args,
-               *(["--lockstep"] if lockstep else [])]
-    joy_port = base_port + 9
-    ports = [base_port + k for k in range(5)]
-
-    def gcs_cmd(out: str) -> list[str]:
-        cmd = [FORMATION, "gcs", str(sc_path), "--run-dir", str(work / out), "--joystick",
-               f"udpin:127.0.0.1:{joy_port}"]
-        for p in ports:
-            cmd += ["--vehicle", f"udpout:127.0.0.1:{p}"]
-        return cmd + key_args + (["--lockstep"] if lockstep else [])
+    sim_cmd, gcs_cmd, ports, joy_port = _fleet(sc_path, n, work, base_port, speedup, seed, lockstep,
+                                               case.sim_args, tuple(key_args))
 
     sim_out = open(work / "sim.out", "w")  # noqa: SIM115 - closed below
     sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
@@ -365,16 +484,17 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
                                  for k in sorted({e["kind"] for e in events})}
     res.details["setpoint_timeout_ids"] = sorted({e["id"] for e in events if e["kind"] == "setpoint_timeout"})
     res.details["disarmed_ids"] = sorted({e["id"] for e in events if e["kind"] == "disarmed"})
-    traj = load_trajectory(work / "T" / TRAJECTORY.name, 5)
+    traj = load_trajectory(work / "T" / TRAJECTORY.name, n)
     res.details["traj"] = traj
-    p = traj.positions_m
-    a, b = np.triu_indices(5, 1)
-    res.min_pair_distance_m = float(np.linalg.norm(p[:, a] - p[:, b], axis=-1).min())
+    pos = traj.positions_m
+    a, b = np.triu_indices(n, 1)
+    res.min_pair_distance_m = float(np.linalg.norm(pos[:, a] - pos[:, b], axis=-1).min())
+    res.min_pair_margin_m = res.min_pair_distance_m - 2 * sc.vehicles.radius_m
     te = summary.get("t_engage_vehicle_s")
     res.details["engaged"] = te is not None or "-> engaged" in events_log
     res.details["gcs_summary_note"] = summary.get("note", "")
     abort_t = _events_t(events_log, "abort (")
-    m = re.search(r"abort \([A-Z]+\): (.*)", events_log)
+    m = re.search(r"abort \\([A-Z]+\\): (.*)", events_log)
     res.abort_reason = m.group(1) if m else ""
     if case.stall_gcs_extra_s is not None:
         _stall_figures(res, g_dir, traj, events, sc, te, abort_t)
@@ -392,11 +512,15 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
             res.details["truth"] = full
         except ValueError as exc:
             res.details["truth_error"] = str(exc)
-        if case.faults and abort_t is not None:
-            res.reaction_s = te + abort_t - case.faults[0]["t_s"]
+        if faults and abort_t is not None:
+            res.reaction_s = te + abort_t - faults[0]["t_s"]
         if "stall_start_vehicle_s" in res.details and abort_t is not None:  # from the stall's start: it includes
             res.reaction_s = te + abort_t - res.details["stall_start_vehicle_s"]  # the stall itself
             res.details["reaction_after_sigcont_s"] = res.reaction_s - res.details["stall_vehicle_s"]
+        if case.loss:
+            res.fault_after_engage_s = float(faults[0]["t_s"]) - float(te)
+    if case.loss and loss_mode == "continue":
+        _judge_segments(res, g_dir, traj, sc, te, summary)
     if case.signed:
         blobs = [key_file.read_bytes(), key_file.read_bytes().hex().encode()]
         leaks = [str(f) for f in list(g_dir.rglob("*")) + list((work / "T").rglob("*"))
@@ -404,6 +528,44 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
         res.details["key_leaks"] = leaks
         res.details["intruder_sent"] = intruder.sent if intruder is not None else 0
     return res
+
+
+def _judge_segments(res: Result, g_dir: Path, traj: Any, sc: Any, te: float | None, summary: dict[str, Any]) -> None:
+    """A ``continue`` run from the truth, segment by segment (:func:`rundir.summarize_segments` on the
+    ground station's segments.json, its mission times shifted by ``t_engage_vehicle_s``), up to the start
+    of the final landing (``t_land_s``): completed (every waypoint reached by the centroid of the vehicles
+    still flying), bound breaches within segments (each against its own restarted bounds), re-plans and the
+    final vehicle count. What cannot be judged leaves ``judge_error`` and ``completed`` False: a run
+    without segments.json is never counted as a success."""
+    from rundir import read_segments, summarize_segments
+    from scenario.adapt import figure_spec
+
+    res.completed = False  # the all-vehicle centroid of summarize does not count here
+    res.max_bound_ratio = float("nan")
+    seg_path = g_dir / SEGMENTS_JSON
+    if te is None:
+        res.judge_error = "the formation never engaged"
+        return
+    if not seg_path.exists():
+        res.judge_error = f"no {SEGMENTS_JSON}: the ground station wrote none (with on_vehicle_loss continue it must)"
+        return
+    try:
+        doc = read_segments(seg_path)
+        tl = summary.get("t_land_s")
+        fig = summarize_segments(traj, figure_spec(sc), doc, t_engage_s=float(te),
+                                 t_end_s=None if tl is None else float(te) + float(tl), source="truth",
+                                 contact_distance_m=2 * sc.vehicles.radius_m)
+    except ValueError as exc:  # RunDataError included
+        res.judge_error = str(exc)
+        return
+    res.details["segments_truth"] = fig
+    res.completed = bool(fig["mission_complete"])
+    res.segment_breaches = int(fig["bound_breaches"])
+    res.replans = int(fig["replans"])
+    res.vehicles_final = int(fig["vehicles_final"])
+    if fig["max_bound_ratio"] is not None:
+        res.max_bound_ratio = float(fig["max_bound_ratio"])
+    res.details["final"] = fig["final"]
 
 
 def _category(reason: str) -> str:
@@ -438,28 +600,93 @@ def format_table(rows: list[tuple[str, float, list[Result]]], contact_m: float) 
     return "\n".join(lines)
 
 
+def loss_label(name: str, mode: str) -> str:
+    """The row name of a lost-vehicle case flown in ``mode``: ``continue-X`` or ``land_all-X``."""
+    return name if mode == "continue" else "land_all-" + name.removeprefix("continue-")
+
+
+def format_loss_table(rows: list[tuple[str, str, float, list[Result]]], contact_m: float) -> str:
+    """The lost-vehicle cases (issue 15), one row per (case, loss mode, speed-up), the continue row beside
+    the land_all row of the same fault: runs, completed, contacts, breaches, min pair distance and its
+    margin over the contact distance, re-plans and final vehicle count (continue), where the fault fell
+    after engagement, outcomes."""
+    head = (f"{'fault':<32} {'speed-up':>8} {'runs':>4} {'completed':>9} {'contacts':>8} {'breaches':>8} "
+            f"{'min pair (min/med)':>18} {'margin':>7} {'re-plans':>8} {'final n':>7} {'fault@engage+':>13}  outcome")
+    lines = [head, "-" * len(head)]
+    for label, mode, speedup, rs in rows:
+        pairs = [r.min_pair_distance_m for r in rs if np.isfinite(r.min_pair_distance_m)]
+        pair = f"{min(pairs):.2f}/{_pct(pairs, 50):.2f} m" if pairs else "-"
+        margin = f"{min(pairs) - contact_m:+.2f}" if pairs else "-"
+        offs = [r.fault_after_engage_s for r in rs if r.fault_after_engage_s is not None]
+        off = f"{min(offs):.1f}-{max(offs):.1f} s" if offs else "-"
+        if mode == "continue":
+            judged = [r for r in rs if not r.judge_error]
+            breaches = str(sum(r.segment_breaches or 0 for r in judged)) if judged else "-"
+            rp = sorted({r.replans for r in judged if r.replans is not None})
+            fn = sorted({r.vehicles_final for r in judged if r.vehicles_final is not None})
+            replans = "/".join(map(str, rp)) if rp else "-"
+            final = "/".join(map(str, fn)) if fn else "-"
+            errors = sorted({_category(r.judge_error) for r in rs if r.judge_error})
+            outcome = "; ".join(sorted({str(r.details.get("final", "")) for r in judged} - {""}) or [])
+            if errors:
+                outcome = "; ".join([x for x in [outcome] if x] + [f"NOT JUDGED ({len(rs) - len(judged)}): "
+                                                                   + "; ".join(errors)])
+        else:
+            breaches = str(sum(r.max_bound_ratio >= 1.0 for r in rs))
+            replans = final = "-"
+            outcome = "; ".join(sorted({_category(r.abort_reason or r.exit_reason) for r in rs}))
+        lines.append(f"{label:<32} {speedup:>8g} {len(rs):>4} {sum(r.completed for r in rs):>9} "
+                     f"{sum(r.contacts for r in rs):>8} {breaches:>8} {pair:>18} {margin:>7} {replans:>8} "
+                     f"{final:>7} {off:>13}  {outcome}")
+    lines.append(f"continue rows: completed = every waypoint reached by the centroid of the vehicles still flying "
+                 f"(truth); breaches = segments whose truth max bound ratio >= 1 against that segment's bounds, "
+                 f"restarted at its t0 (G/{SEGMENTS_JSON}); land_all rows: runs whose truth max bound ratio >= 1 "
+                 f"up to the first safety action, completed by the centroid of all vehicles. contacts = contact "
+                 f"and ground-impact events; min pair = truth, whole flight, every pair (lost vehicles "
+                 f"included); margin = min pair - contact distance {contact_m:.2f} m (2 x vehicles.radius_m); "
+                 f"fault@engage+ = the first fault's simulated time minus the run's engagement")
+    return "\n".join(lines)
+
+
 DESCRIPTION = """\
-Each case flies scenario 1 with formation sim and formation gcs as processes over loopback UDP, a
-fault at simulated t = 45 s (a silent vehicle, a weak motor, a mode switch, link loss and outages,
-a killed or stalled ground station, unsigned intruders), a few seeds each; the table comes from the
-simulator's truth: missions completed, bound breaches, contacts, packets rejected, reaction times."""
+Each case flies SCENARIO (default scenario 1) with formation sim and formation gcs as
+processes over loopback UDP, a fault at simulated t = 45 s (a silent vehicle, a weak motor, a mode
+switch, link loss and outages, a killed or stalled ground station, unsigned intruders), a few seeds
+each; the table comes from the simulator's truth: missions completed, bound breaches, contacts,
+packets rejected, reaction times.
+
+The continue-* cases (issue 15) lose vehicles 20 s after engagement (and a second one 15 s later) and
+fly with safety.on_vehicle_loss from --loss-mode written into the run's scenario copy; a probe flight
+per speed-up first measures when the formation engages, since fault times count from the simulator's
+start. Their rows come from the truth judged segment by segment on the ground station's segments.json."""
 
 EXAMPLES = (
     ("formation bench faults", "every case, 3 runs each at speed-up 8"),
     ("formation bench faults --cases motor,loss30 --runs 5 --run-dir runs/faults --json-file faults.json",
      "two cases, the runs kept, the figures as JSON"),
+    ("formation bench faults --cases continue-follower-silent,continue-two-followers --loss-mode both --runs 20 "
+     "--real-time-runs 3", "issue 15's flights: continue beside land_all, 20 runs at speed-up 8 and 3 at 1"),
+    ("formation bench faults configs/scenario7.yaml --cases continue-follower-then-leader --loss-mode both",
+     "seven vehicles: a follower, then the leader lost"),
 )
 
 EXIT_CODES = (
-    (0, "no run had a contact or a bound breach"),
-    (1, "some run had a contact or a bound breach"),
-    (2, "bad arguments (an unknown case)"),
+    (0, "no run had a contact or a bound breach, and every continue run was judged"),
+    (1, "some run had a contact or a bound breach, or a continue run could not be judged (no segments.json)"),
+    (2, "bad arguments (an unknown case, a scenario with too many vehicles or that scripts faults)"),
     (130, "Ctrl-C"),
 )
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cases", default=",".join(CASES), help=f"comma-separated subset of {', '.join(CASES)}")
+    # the project's convention (tests/test_cli_conventions.py): the scenario is the positional, never --scenario
+    p.add_argument("scenario", nargs="?", default=str(SCENARIO), metavar="SCENARIO",
+                   help=f"scenario flown, with its own vehicle count (1..{MAX_VEHICLES}; default "
+                        f"configs/{SCENARIO.name}); it must not script faults")
+    p.add_argument("--loss-mode", choices=(*LOSS_MODES, "both"), default="continue",
+                   help="safety.on_vehicle_loss for the continue-* cases; both: each flown in both modes, the rows "
+                        "side by side (default continue)")
     p.add_argument("--runs", type=int, default=3, help="runs per case at --speedup (seeds 1..N)")
     p.add_argument("--speedup", type=float, default=8.0, metavar="K", help="simulator speed-up (the tests use 8)")
     p.add_argument("--real-time-runs", type=int, default=0, metavar="N",
@@ -475,61 +702,111 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json-file", default=None, metavar="FILE", help="also write the figures as JSON")
 
 
+def _bad_usage(msg: str) -> int:
+    print(f"formation bench faults: {msg}", file=sys.stderr)
+    return 2
+
+
 def run(args: argparse.Namespace) -> int:
     from concurrent.futures import ThreadPoolExecutor
 
-    from scenario import load_scenario
+    from scenario import ConfigError, load_scenario
 
     names = [n.strip() for n in args.cases.split(",") if n.strip()]
     bad = [n for n in names if n not in CASES]
     if bad:
-        print(f"formation bench faults: unknown case(s) {bad}; choose from {list(CASES)}", file=sys.stderr)
-        return 2
+        return _bad_usage(f"unknown case(s) {bad}; choose from {list(CASES)}")
     if args.runs < 1 or args.real_time_runs < 0 or args.jobs < 1:
-        print("formation bench faults: --runs and --jobs must be >= 1, --real-time-runs >= 0", file=sys.stderr)
-        return 2
+        return _bad_usage("--runs and --jobs must be >= 1, --real-time-runs >= 0")
+    scenario = Path(args.scenario)
+    try:
+        sc = load_scenario(scenario)
+    except (ConfigError, OSError) as exc:
+        return _bad_usage(f"{scenario}: {exc}")
+    if re.search(r"^faults\s*:", scenario.read_text(), flags=re.M):
+        return _bad_usage(f"{scenario} scripts faults; the bench scripts its own")
+    n = sc.vehicles.count
+    if n > MAX_VEHICLES:
+        return _bad_usage(f"{scenario} has {n} vehicles; a run has ports for 1..{MAX_VEHICLES}")
+    too_few = [(c, f["vehicle"]) for c in names for f in CASES[c].faults
+               if f.get("vehicle") is not None and f["vehicle"] >= n]
+    if too_few:
+        return _bad_usage(f"case {too_few[0][0]} faults vehicle {too_few[0][1]}, the scenario has {n} vehicles")
+    modes = LOSS_MODES if args.loss_mode == "both" else (args.loss_mode,)
     root = Path(args.run_dir) if args.run_dir else Path(tempfile.mkdtemp(prefix="bench-faults-"))
     # a stalled ground station cannot be flown in lockstep, and free-running at a high speed-up the watchdog
     # holds on ordinary hiccups before the stall: those cases fly at speed-up 1 only (at least one run)
-    stall = {n for n in names if CASES[n].stall_gcs_extra_s is not None}
-    plan = [(name, args.speedup, k) for name in names if name not in stall for k in range(args.runs)]
-    plan += [(name, 1.0, k) for name in names
-             for k in range(max(1, args.real_time_runs) if name in stall else min(args.real_time_runs, args.runs))]
-    plan.sort(key=lambda x: x[1])  # the real-time runs (longest) first
+    stall = {n_ for n_ in names if CASES[n_].stall_gcs_extra_s is not None}
+    Item = tuple[str, str, float, int]  # (case, loss mode, speed-up, run index)
+    plan: list[Item] = []
+    for name in names:
+        for mode in (modes if CASES[name].loss else ("",)):
+            if name not in stall:
+                plan += [(name, mode, args.speedup, k) for k in range(args.runs)]
+            real = max(1, args.real_time_runs) if name in stall else min(args.real_time_runs, args.runs)
+            plan += [(name, mode, 1.0, k) for k in range(real)]
+    plan.sort(key=lambda x: x[2])  # the real-time runs (longest) first
+    # the lost-vehicle cases place their faults after engagement: one probe flight per speed-up finds it
+    engage: dict[float, float] = {}
+    for sp in sorted({sp for name, _, sp, _ in plan if CASES[name].loss}):
+        engage[sp] = probe_engagement(root / f"probe-x{sp:g}", args.base_port, sp, scenario=scenario,
+                                      lockstep=not args.free_run)
+        print(f"engagement probe x{sp:g}: engaged at simulated t = {engage[sp]:.2f} s; lost-vehicle faults at "
+              f"t = {engage[sp] + AFTER_ENGAGE_S:.2f} s", file=sys.stderr, flush=True)
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     free: list[int] = list(range(args.jobs))
     lock = threading.Lock()
 
-    def one(item: tuple[str, float, int]) -> tuple[str, float, Result]:
-        name, speedup, k = item
+    def one(item: Item) -> tuple[str, str, float, Result]:
+        name, mode, speedup, k = item
         with lock:
             slot = free.pop()
         try:
             if len(cores) >= args.jobs > 1:
                 os.sched_setaffinity(0, {cores[slot]})  # this thread; the processes it starts inherit it
-            r = run_case(CASES[name], root / f"{name}-x{speedup:g}-{k + 1}", args.base_port + 10 * slot, speedup,
-                         seed=k + 1, lockstep=not args.free_run)
+            label = loss_label(name, mode) if mode else name
+            r = run_case(CASES[name], root / f"{label}-x{speedup:g}-{k + 1}", args.base_port + 10 * slot, speedup,
+                         seed=k + 1, lockstep=not args.free_run, scenario=scenario, loss_mode=mode or "continue",
+                         engage_s=engage.get(speedup))
         finally:
             if cores:
                 os.sched_setaffinity(0, set(cores))
             with lock:
                 free.append(slot)
-        print(f"{name} x{speedup:g} run {k + 1}: gcs exit {r.gcs_code}, completed {r.completed}, max ratio "
+        extra = (f", segments breached {r.segment_breaches}, re-plans {r.replans}, final vehicles {r.vehicles_final}"
+                 f"{', NOT JUDGED: ' + r.judge_error if r.judge_error else ''}" if mode == "continue" else "")
+        print(f"{label} x{speedup:g} run {k + 1}: gcs exit {r.gcs_code}, completed {r.completed}, max ratio "
               f"{r.max_bound_ratio:.3f}, contacts {r.contacts}, min pair {r.min_pair_distance_m:.2f} m, "
-              f"reaction {r.reaction_s}, {r.abort_reason or r.exit_reason}", file=sys.stderr, flush=True)
-        return name, speedup, r
+              f"reaction {r.reaction_s}, {r.abort_reason or r.exit_reason}{extra}", file=sys.stderr, flush=True)
+        return name, mode, speedup, r
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         done = list(pool.map(one, plan))
-    rows = [(name, sp, [r for n, s_, r in done if n == name and s_ == sp])
-            for sp in sorted({x[1] for x in plan}, reverse=True) for name in names]
-    contact_m = 2 * load_scenario(SCENARIO).vehicles.radius_m
-    print(format_table([row for row in rows if row[2]], contact_m))
+    speeds = sorted({x[2] for x in plan}, reverse=True)
+    rows = [(name, sp, [r for n_, _, s_, r in done if n_ == name and s_ == sp])
+            for sp in speeds for name in names if not CASES[name].loss]
+    loss_rows = [(loss_label(name, mode), mode, sp, [r for n_, m_, s_, r in done if n_ == name and m_ == mode
+                                                     and s_ == sp])
+                 for sp in speeds for name in names if CASES[name].loss for mode in modes]
+    contact_m = 2 * sc.vehicles.radius_m
+    if any(rs for _, _, rs in rows):
+        print(format_table([row for row in rows if row[2]], contact_m))
+    if any(rs for *_, rs in loss_rows):
+        print(format_loss_table([row for row in loss_rows if row[3]], contact_m))
     if args.json_file:
-        Path(args.json_file).write_text(json.dumps([{"case": n, "speedup": sp, "runs": [
-            {k: v for k, v in r.__dict__.items() if k != "details"} for r in rs]} for n, sp, rs in rows],
+        Path(args.json_file).write_text(json.dumps(
+            {"scenario": str(scenario), "engagement_probe_s": {f"{k:g}": v for k, v in engage.items()},
+             "cases": [{"case": label, "speedup": sp, "loss_mode": mode or None, "runs": [
+                 {k: v for k, v in r.__dict__.items() if k != "details"} for r in rs]}
+                 for label, mode, sp, rs in [(n_, "", sp, rs) for n_, sp, rs in rows] + loss_rows]},
             indent=1, default=str))
-    worst = [(n, sp) for n, sp, rs in rows if any(r.contacts or r.max_bound_ratio >= 1.0 for r in rs)]
+    worst = [label for label, _, rs in rows if any(r.contacts or r.max_bound_ratio >= 1.0 for r in rs)]
+    for label, mode, _, rs in loss_rows:
+        if mode == "continue":
+            if any(r.contacts or r.judge_error or (r.segment_breaches or 0) > 0 for r in rs):
+                worst.append(label)
+        elif any(r.contacts or r.max_bound_ratio >= 1.0 for r in rs):
+            worst.append(label)
     return 1 if worst else 0
 
 
