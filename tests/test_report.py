@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import struct
 import time
@@ -291,3 +292,129 @@ def test_header_only_optional_files_are_notes_not_errors(tmp_path: Path) -> None
     (tmp_path / "trajectory.csv").write_text(GOOD_HEADER)
     with pytest.raises(report.RunDataError, match=r"trajectory\.csv, line 2: no data rows"):
         report.write_plots(tmp_path)
+
+
+# -- issue 15: re-plans and lost vehicles ------------------------------------------------------------------
+
+LOST, T_LOSS, T_REPLAN = 2, 20.0, 21.0
+
+
+def make_replanned_run(d: Path) -> None:
+    """make_run, then vehicle 2 lost at 20 s and the rest re-planned at 21 s (segment 1: the K4 of 0, 1, 3, 4,
+    bounds restarted at 21 s); edges.csv with its segment column, segments.json beside it; no edge rows
+    during the hold between the loss and the re-plan."""
+    import rundir
+
+    truth = make_run(d, duration_s=60.0)
+    sc = load_scenario(SCENARIO)
+    f = sc.formation
+    t, pos = truth["t"], truth["pos"]
+    pos[t >= T_LOSS, LOST, 2] -= np.clip(t[t >= T_LOSS] - T_LOSS, 0, 8)  # it comes down, away from the rest
+    rundir.write_trajectory_csv(d / "trajectory.csv", t, pos)
+    all_edges = [(e.i, e.j, e.distance_m) for e in f.edges]
+    kept = [e for e in all_edges if LOST not in e[:2]]
+    lines = [rundir.EDGES.header]
+    for k, tk in enumerate(t):
+        if T_LOSS < tk < T_REPLAN:
+            continue
+        seg, t0, edges = (0, 0.0, all_edges) if tk <= T_LOSS else (1, T_REPLAN, kept)
+        decay = math.exp(-f.lambda_per_s * (tk - t0))
+        for i, j, ds in edges:
+            dist = float(np.linalg.norm(pos[k, i] - pos[k, j]))
+            rl = (ds - f.d_low_m - f.rho_inf_m) * decay + f.rho_inf_m
+            ru = (f.d_up_m - ds - f.rho_inf_m) * decay + f.rho_inf_m
+            lines.append(f"{tk:.3f},{i},{j},{dist:.5f},{dist - ds:.5f},{rl:.5f},{ru:.5f},{seg}")
+    (d / "edges.csv").write_text("\n".join(lines) + "\n")
+    bounds = {"d_low_m": f.d_low_m, "d_up_m": f.d_up_m, "rho_inf_m": f.rho_inf_m, "lambda_per_s": f.lambda_per_s,
+              "upper_bound": "corrected"}
+    rundir.write_segments(d / rundir.SEGMENTS_JSON, {
+        "n": 5,
+        "segments": [
+            {"index": 0, "t0_s": 0.0, "t_end_s": T_LOSS, "vehicles": [0, 1, 2, 3, 4], "leader": 0,
+             "edges": [[i, j] for i, j, _ in all_edges], "d_star_m": [x for *_, x in all_edges], **bounds,
+             "outcome": "initial", "lost": [], "reason": "engaged"},
+            {"index": 1, "t0_s": T_REPLAN, "t_end_s": None, "vehicles": [0, 1, 3, 4], "leader": 0,
+             "edges": [[i, j] for i, j, _ in kept], "d_star_m": [x for *_, x in kept], **bounds,
+             "outcome": "kept", "lost": [LOST], "reason": "vehicle 3 lost; the K4 of the rest is rigid"}],
+        "losses": [{"id": LOST, "sysid": 3, "t_s": T_LOSS, "reason": "vehicle 3 lost", "landed_t_s": 29.0}],
+        "final": "completed"})
+
+
+def _capture(monkeypatch: pytest.MonkeyPatch) -> dict[str, object]:
+    from formation.report import plotting
+
+    figs: dict[str, object] = {}
+    real = plotting._save
+
+    def keep(fig: object, path: Path) -> Path:
+        figs[path.name] = fig
+        return real(fig, path)
+
+    monkeypatch.setattr(plotting, "_save", keep)
+    return figs
+
+
+def _draw(d: Path) -> None:
+    """The three plots segments.json changes (write_plots draws them the same way, and five more)."""
+    from formation.report import plotting
+
+    run = report.load_run(d)
+    plotting.plot_edge_errors(run, d / "edge_errors.png")
+    plotting.plot_paths_3d(run, d / "paths_3d.png")
+    plotting.plot_snapshots(run, d / "snapshots.png")
+
+
+def _vlines(ax) -> list[tuple[float, str]]:  # type: ignore[no-untyped-def]
+    """(x, linestyle) of every vertical line (axvline) of an axes."""
+    out = []
+    for ln in ax.get_lines():
+        x = np.asarray(ln.get_xdata(), dtype=float)
+        if len(x) == 2 and x[0] == x[1] and tuple(ln.get_ydata()) == (0, 1):
+            out.append((float(x[0]), ln.get_linestyle()))
+    return out
+
+
+def test_replanned_run_marks_replans_segments_and_lost_paths(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    d = tmp_path / "run"
+    make_replanned_run(d)
+    run = report.load_run(d)
+    assert run.segments is not None and run.edge_segment is not None
+    assert sorted(set(run.edge_segment.tolist())) == [0, 1]
+    figs = _capture(monkeypatch)
+    _draw(d)
+    axes = figs["edge_errors.png"].get_axes()  # type: ignore[attr-defined]
+    pairs = [tuple(p) for p in run.edge_pairs]  # type: ignore[union-attr]
+    # every edge panel: the re-plan at 21 s (solid) and the loss at 20 s (dotted)
+    assert all(sorted(_vlines(ax)) == [(T_LOSS, ":"), (T_REPLAN, "-")] for ax in axes[:len(pairs)])
+    blue = [ln for ln in axes[pairs.index((1, 0))].get_lines() if ln.get_color() == "tab:blue"]
+    assert len(blue) == 2  # edge (1, 0) flies both segments: drawn as two pieces, each on its own bounds
+    t1 = np.asarray(blue[1].get_xdata())
+    assert t1.min() == pytest.approx(T_REPLAN)
+    up1 = [ln for ln in axes[pairs.index((1, 0))].get_lines() if ln.get_color() == "tab:red"][1]
+    assert np.asarray(up1.get_ydata())[0] == pytest.approx(6.5 - 3.061862, abs=1e-4)  # rho_up(0) again at 21 s
+    lost_panel = axes[pairs.index((2, 0))]
+    lost_blue = [ln for ln in lost_panel.get_lines() if ln.get_color() == "tab:blue"]
+    assert np.nanmax(np.asarray(lost_blue[0].get_xdata(), dtype=float)) <= T_LOSS + 1e-9  # no rows after its loss
+    ax3d = figs["paths_3d.png"].get_axes()[0]  # type: ignore[attr-defined]
+    dashed = [ln for ln in ax3d.get_lines() if ln.get_linestyle() == "--" and ln.get_color() == "0.5"]
+    assert len(dashed) == 1
+    labels = [ln.get_label() for ln in ax3d.get_lines()]
+    assert "Q2, lost at t = 20.0 s (dashed grey after)" in labels
+
+
+def test_run_without_segments_renders_as_before(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No segments.json: no re-plan lines, no dashed paths, and an edges.csv with a segment column of zeros
+    draws byte for byte the same PNGs as the same file without that column (files from before it)."""
+    old, new = tmp_path / "old", tmp_path / "new"
+    make_run(old, duration_s=30.0)
+    make_run(new, duration_s=30.0)
+    lines = (new / "edges.csv").read_text().splitlines()
+    (new / "edges.csv").write_text("\n".join([lines[0] + ",segment"] + [ln + ",0" for ln in lines[1:]]) + "\n")
+    figs = _capture(monkeypatch)
+    _draw(old)
+    assert all(_vlines(ax) == [] for ax in figs["edge_errors.png"].get_axes())  # type: ignore[attr-defined]
+    ax3d = figs["paths_3d.png"].get_axes()[0]  # type: ignore[attr-defined]
+    assert not [ln for ln in ax3d.get_lines() if ln.get_linestyle() == "--"]
+    _draw(new)
+    for name in ("edge_errors.png", "paths_3d.png", "snapshots.png"):
+        assert (old / name).read_bytes() == (new / name).read_bytes(), name

@@ -45,7 +45,7 @@ def test_losing_a_follower_then_the_leader_flies_on(sc7: Scenario, follower: int
     assert r1.outcome == "kept" and r1.failed == () and r1.spec is not None and len(r1.spec.edges) == 12
     assert r1.vertices == tuple(v for v in range(7) if v != follower) and r1.leader == 0
     rc1 = restart_check(r1.spec, r1.take(p), margin)
-    assert rc1.ok and rc1.worst_margin_m == pytest.approx(1.5, abs=1e-5)  # apex-apex: 3.1 - d_low 1.6
+    assert rc1.ok and rc1.worst_margin_m == pytest.approx(2.9, abs=1e-5)  # apex-apex: 4.5 - d_low 1.6
 
     succ = [r1.vertices.index(s) for s in sc7.formation.successors]
     r2 = replan(r1.spec, [0], r1.take(p), 0, succ)
@@ -57,6 +57,6 @@ def test_losing_a_follower_then_the_leader_flies_on(sc7: Scenario, follower: int
     assert is_minimally_rigid(p2 - p2[0], r2.spec.edges)
     assert int(np.sum(np.any(r2.spec.edges == 0, axis=1))) == 4
     rc2 = restart_check(r2.spec, p2, margin)
-    assert rc2.ok and rc2.worst_margin_m > 1.4
+    assert rc2.ok and rc2.worst_margin_m == pytest.approx(9.0 - 7.418, abs=1e-3)  # a pentagon diagonal against d_up
     # the successor holds every vehicle within the same r_c: no reshaping was needed
-    assert r2.reshape is None and float(np.linalg.norm(p2 - p2[0], axis=1).max()) == pytest.approx(3.1133, abs=1e-3)
+    assert r2.reshape is None and float(np.linalg.norm(p2 - p2[0], axis=1).max()) == pytest.approx(4.5025, abs=1e-3)

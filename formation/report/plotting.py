@@ -161,6 +161,28 @@ def _title_prefix(run: RunData) -> str:
     return f"{run.scenario.name}: " if run.scenario is not None else ""
 
 
+def _losses(run: RunData) -> dict[int, float]:
+    """Index into run.ids -> mission time of its loss (segments.json); empty without segments.json."""
+    if run.segments is None:
+        return {}
+    where = {int(v): k for k, v in enumerate(run.ids)}
+    return {where[int(x["id"])]: float(x["t_s"]) for x in run.segments["losses"] if int(x["id"]) in where}
+
+
+def _replan_lines(ax: Any, run: RunData, t_origin: float, label: bool = False) -> None:
+    """The re-plans (each later segment's t0) as solid grey vertical lines, the losses as dotted ones
+    (segments.json mission time, shifted like the plot's axis by ``t_origin``); ``label``: name them once
+    for the legend."""
+    if run.segments is None:
+        return
+    for k, seg in enumerate(run.segments["segments"][1:]):
+        ax.axvline(float(seg["t0_s"]) - t_origin, color="0.35", lw=1.0,
+                   label="re-plan (new t = 0)" if label and k == 0 else None)
+    for k, loss in enumerate(run.segments["losses"]):
+        ax.axvline(float(loss["t_s"]) - t_origin, color="0.35", lw=0.9, ls=":",
+                   label="vehicle lost" if label and k == 0 else None)
+
+
 # ---------------------------------------------------------------------------------------------
 # The figures
 
@@ -170,10 +192,21 @@ def plot_paths_3d(run: RunData, path: Path) -> Path:
     ax = fig.add_subplot(projection="3d")
     colors = _vehicle_colors(run)
     idx = envelope_indices(len(run.times))
+    lost = _losses(run)
     for k in range(len(run.ids)):
         p = run.positions[idx, k]
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colors[k], lw=2.0 if k == run.leader else 1.2,
-                label=_vehicle_label(run, k))
+        label = _vehicle_label(run, k)
+        if k in lost:
+            # after its loss a vehicle is no longer in the formation (isolated, landing): drawn dashed grey
+            after = run.times[idx] >= lost[k]
+            upto = np.flatnonzero(~after)
+            cut = int(upto[-1]) + 1 if upto.size else 0
+            q = p[max(cut - 1, 0):]
+            ax.plot(q[:, 0], q[:, 1], q[:, 2], color="0.5", lw=1.0, ls="--")
+            p = p[:cut]
+            label += f", lost at t = {lost[k]:.1f} s (dashed grey after)"
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=colors[k], lw=2.0 if k == run.leader else 1.2, label=label)
+        p = run.positions[idx, k]
         first = np.flatnonzero(np.isfinite(p[:, 0]))
         if first.size:
             ax.scatter(*p[first[0]], color=colors[k], marker="o", s=18)
@@ -198,6 +231,15 @@ def _edge_pairs_for_drawing(run: RunData) -> list[tuple[int, int]]:
         return []
     where = {int(v): k for k, v in enumerate(run.ids)}
     return [(where[i], where[j]) for i, j in pairs if i in where and j in where]
+
+
+def _segment_pairs(run: RunData, t: float) -> list[tuple[int, int]]:
+    """Index pairs (into run.ids) of the segment flown at mission time ``t`` (segments.json)."""
+    assert run.segments is not None
+    segs = run.segments["segments"]
+    k = max([s["index"] for s in segs if float(s["t0_s"]) <= t] or [0])
+    where = {int(v): q for q, v in enumerate(run.ids)}
+    return [(where[i], where[j]) for i, j in segs[k]["edges"] if i in where and j in where]
 
 
 def plot_snapshots(run: RunData, path: Path, count: int = 12) -> Path:
@@ -244,8 +286,9 @@ def plot_snapshots(run: RunData, path: Path, count: int = 12) -> Path:
             ax.plot(leader_path[past, a], leader_path[past, b], color="0.55", lw=0.8)
             radius = r_c if r_c is not None else float(np.nanmax(np.linalg.norm(p - cen[ti], axis=1)))
             ax.add_patch(Circle((cen[ti, a], cen[ti, b]), radius, fill=False, ec="0.45", lw=1.0))
-            if pairs:
-                segs = np.array([[p[i, [a, b]], p[j, [a, b]]] for i, j in pairs])
+            now = _segment_pairs(run, float(run.times[ti])) if run.segments is not None else pairs
+            if now:
+                segs = np.array([[p[i, [a, b]], p[j, [a, b]]] for i, j in now])
                 ax.add_collection(LineCollection(list(segs), colors="0.25", linewidths=0.7))
             ax.scatter(p[:, a], p[:, b], c=colors, s=9, zorder=3)
             ax.set_xlim(lo[0], hi[0])
@@ -301,6 +344,15 @@ def _edge_name(i: int, j: int) -> str:
     return f"e_{{{i}{j}}}" if i < 10 and j < 10 else f"e_{{{i},{j}}}"
 
 
+def _segment_rows(run: RunData) -> list[np.ndarray]:
+    """Row indices of the edge times, one array per run of equal edges.csv ``segment`` (one array, every
+    row, for a run that never re-planned)."""
+    n = len(run.edge_times) if run.edge_times is not None else 0
+    seg = run.edge_segment if run.edge_segment is not None else np.zeros(n, dtype=int)
+    cuts = np.flatnonzero(np.diff(seg)) + 1
+    return [r for r in np.split(np.arange(n), cuts) if len(r)]
+
+
 def plot_edge_errors(run: RunData, path: Path) -> Path:
     assert run.edge_times is not None and run.edge_pairs is not None
     assert run.edge_error is not None and run.rho_low is not None and run.rho_up is not None
@@ -319,12 +371,20 @@ def plot_edge_errors(run: RunData, path: Path) -> Path:
         axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False)
         for e in range(n_edges):
             ax = axes[e // ncols][e % ncols]
-            k = envelope_indices(len(t), y=np.stack([err[:, e], run.rho_low[:, e], run.rho_up[:, e]], 1))
-            ax.fill_between(t[k], -run.rho_low[k, e], run.rho_up[k, e], color="tab:green", alpha=0.12, lw=0)
-            ax.plot(t[k], run.rho_up[k, e], color="tab:red", lw=1.0, ls="--", label=r"$\bar\rho_{ij}(t)$")
-            ax.plot(t[k], -run.rho_low[k, e], color="tab:orange", lw=1.0, ls="--",
-                    label=r"$-\underline{\rho}_{ij}(t)$")
-            ax.plot(t[k], err[k, e], color="tab:blue", lw=1.2, label=r"$e_{ij}(t)$")
+            # one piece per segment: an edge kept by a re-plan is drawn against each segment's own bounds,
+            # restarted at its t0, with no line joining the pieces across the restart
+            for piece, rows in enumerate(_segment_rows(run)):
+                te, ee = t[rows], err[rows, e]
+                lo_, up_ = run.rho_low[rows, e], run.rho_up[rows, e]
+                k = envelope_indices(len(te), y=np.stack([ee, lo_, up_], 1))
+                first = piece == 0
+                ax.fill_between(te[k], -lo_[k], up_[k], color="tab:green", alpha=0.12, lw=0)
+                ax.plot(te[k], up_[k], color="tab:red", lw=1.0, ls="--",
+                        label=r"$\bar\rho_{ij}(t)$" if first else None)
+                ax.plot(te[k], -lo_[k], color="tab:orange", lw=1.0, ls="--",
+                        label=r"$-\underline{\rho}_{ij}(t)$" if first else None)
+                ax.plot(te[k], ee[k], color="tab:blue", lw=1.2, label=r"$e_{ij}(t)$" if first else None)
+            _replan_lines(ax, run, float(run.times[0]), label=e == 0)
             ax.axhline(0, color="0.6", lw=0.6)
             i, j = (int(v) for v in run.edge_pairs[e])
             ax.set_title(f"${_edge_name(i, j)}$  (max ratio {np.nanmax(ratio[:, e]):.2f})", fontsize=10)
@@ -338,7 +398,7 @@ def plot_edge_errors(run: RunData, path: Path) -> Path:
             if nrows * ncols > n_edges and c == ncols - 1 and nrows > 1:
                 axes[-2][c].set_xlabel("time (s)")
                 axes[-2][c].xaxis.set_tick_params(labelbottom=True)
-        axes[0][0].legend(loc="upper right", fontsize=8, ncol=3)
+        axes[0][0].legend(loc="upper right", fontsize=8, ncol=5 if run.segments is not None else 3)
     else:
         # too many edges for one panel each: all errors over the widest bounds
         fig = _new_figure(12, 6)
@@ -348,12 +408,16 @@ def plot_edge_errors(run: RunData, path: Path) -> Path:
         ax.plot(t[k], np.nanmin(run.rho_up[k], axis=1), color="tab:red", ls="--", label="min upper bound")
         ax.plot(t[k], -np.nanmin(run.rho_low[k], axis=1), color="tab:orange", ls="--",
                 label="max lower bound")
+        _replan_lines(ax, run, float(run.times[0]), label=True)
         ax.set_xlabel("time (s)")
         ax.set_ylabel("error (m)")
         ax.legend()
         ax.grid(alpha=0.3)
+    replans = "" if run.segments is None else (
+        f"; {len(run.segments['segments']) - 1} re-plan(s) (solid lines, bounds restarted), "
+        f"{len(run.segments['losses'])} loss(es) (dotted)")
     fig.suptitle(f"{_title_prefix(run)}distance formation errors and their prescribed bounds "
-                 f"(max bound ratio {worst:.3f})", fontsize=13)
+                 f"(max bound ratio {worst:.3f}{replans})", fontsize=13)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     return _save(fig, path)
 
