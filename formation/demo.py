@@ -40,6 +40,7 @@ from rundir import (
     EVENTS_JSONL,
     REPORT_HTML,
     SCENARIO_YAML,
+    SEGMENTS_JSON,
     SUMMARY_JSON,
     TRAJECTORY,
 )
@@ -222,8 +223,22 @@ def _report(scenario, config: Path, out: Path, truth: Path, gcs_dir: Path, gcs_e
     summary["contacts"] = len(contacts)
     summary["gcs_exit_code"] = gcs_exit
     summary["autopilot"] = gcs_summary.get("autopilot")
+    segments = _segments(gcs_dir)
+    if segments is not None and len(segments["segments"]) > 1:
+        # re-planned after a lost vehicle (safety.on_vehicle_loss continue): the formation figures are the
+        # segments' (each on its own restarted bounds; waypoints by the centroid of the vehicles still flying),
+        # not the first graph's over vehicles that left it
+        from rundir import summarize_segments
+        from scenario.adapt import figure_spec
+
+        by_seg = summarize_segments(traj, figure_spec(scenario), segments, t_engage_s=t_engage, t_end_s=t_end,
+                                    source="truth", contact_distance_m=2 * scenario.vehicles.radius_m)
+        summary.update({k: by_seg[k] for k in ("mission_complete", "waypoints_reached_s", "max_bound_ratio")})
+        summary["segments"] = by_seg
     write_summary(out / SUMMARY_JSON, summary)
-    _write_truth_run(scenario, traj, t_engage, t_end, out)
+    _write_truth_run(scenario, traj, t_engage, t_end, out, segments)
+    if segments is not None:
+        shutil.copyfile(gcs_dir / SEGMENTS_JSON, out / SEGMENTS_JSON)
     if (gcs_dir / COMMANDS.name).exists():
         shutil.copyfile(gcs_dir / COMMANDS.name, out / COMMANDS.name)
     shutil.copyfile(config, out / SCENARIO_YAML)
@@ -242,9 +257,18 @@ def _contacts(truth: Path) -> list[dict]:
             if "contact" in str(ev.get("kind", "")) or "crash" in str(ev.get("kind", ""))]
 
 
-def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -> None:
-    """trajectory.csv and edges.csv of the engaged window in mission time (t = 0 at engagement)."""
-    from rundir import edge_series, write_edges_csv, write_trajectory_csv
+def _segments(gcs_dir: Path) -> dict | None:
+    """The ground station's segments.json (checked), or None when it wrote none."""
+    from rundir import read_segments
+
+    path = gcs_dir / SEGMENTS_JSON
+    return read_segments(path) if path.exists() else None
+
+
+def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path, segments: dict | None = None) -> None:
+    """trajectory.csv and edges.csv of the engaged window in mission time (t = 0 at engagement); after a
+    re-plan (``segments``, more than one) each segment's edges on its own restarted bounds."""
+    from rundir import edge_series, segment_edge_rows, write_edge_rows_csv, write_edges_csv, write_trajectory_csv
     from scenario.adapt import figure_spec
 
     sel = (traj.t_s >= t_engage) & (traj.t_s <= t_end)
@@ -252,7 +276,10 @@ def _write_truth_run(scenario, traj, t_engage: float, t_end: float, out: Path) -
     p = traj.positions_m[sel]
     write_trajectory_csv(out / TRAJECTORY.name, t, p)
     spec = figure_spec(scenario)
-    write_edges_csv(out / EDGES.name, t, spec.edge_i, spec.edge_j, *edge_series(t, p, spec))
+    if segments is not None and len(segments["segments"]) > 1:
+        write_edge_rows_csv(out / EDGES.name, segment_edge_rows(t, p, spec, segments))
+    else:
+        write_edges_csv(out / EDGES.name, t, spec.edge_i, spec.edge_j, *edge_series(t, p, spec))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -17,6 +17,7 @@ from rundir.figures import (
     FigureSpec,
     edge_series,
     flying_mask,
+    segment_edge_rows,
     summarize,
     summarize_segments,
     waypoint_times,
@@ -66,6 +67,7 @@ from rundir.writers import (
     RunDirWriter,
     TruthLogWriter,
     write_commands_csv,
+    write_edge_rows_csv,
     write_edges_csv,
     write_segments,
     write_summary,
@@ -73,13 +75,13 @@ from rundir.writers import (
 )
 
 __all__ = [
-    "COMMANDS", "COMMANDS_PNGS", "COMMANDS_X_PNG", "COMMANDS_Y_PNG", "COMMANDS_Z_PNG", "DEMO_GCS_DIR",
+    "COMMANDS", "COMMANDS_PNGS", "COMMANDS_X_PNG", "COMMANDS_Y_PNG", "COMMANDS_Z_PNG", "CsvFile", "DEMO_GCS_DIR",
     "DEMO_GCS_LOG", "DEMO_JOYSTICK_LOG", "DEMO_SIM_LOG", "DEMO_TRUTH_DIR", "EDGES", "EDGE_ERRORS_PNG",
-    "EVENTS_JSONL", "EVENTS_LOG", "EVENT_FIELDS", "FINAL_WINDOW_S", "HUMAN_PNG", "LEADER_VS_CENTROID_PNG",
-    "PATHS_3D_PNG", "REPORT_HTML", "SCENARIO_YAML", "SEGMENTS_JSON", "SNAPSHOTS_PNG", "SUMMARY_JSON", "TELEMETRY_TLOG",
-    "TRAJECTORY", "CsvFile", "FigureSpec", "RunDataError", "RunDirWriter", "TlogWriter", "Trajectory",
-    "TruthLogWriter", "edge_series", "flying_mask", "has_data_row", "load_trajectory", "read_csv",
-    "read_edges", "read_events", "read_segments", "read_summary", "summarize", "summarize_segments",
-    "validate_segments", "waypoint_times", "write_commands_csv", "write_edges_csv", "write_segments", "write_summary",
-    "write_trajectory_csv",
+    "EVENTS_JSONL", "EVENTS_LOG", "EVENT_FIELDS", "FINAL_WINDOW_S", "FigureSpec", "HUMAN_PNG",
+    "LEADER_VS_CENTROID_PNG", "PATHS_3D_PNG", "REPORT_HTML", "RunDataError", "RunDirWriter", "SCENARIO_YAML",
+    "SEGMENTS_JSON", "SNAPSHOTS_PNG", "SUMMARY_JSON", "TELEMETRY_TLOG", "TRAJECTORY", "TlogWriter", "Trajectory",
+    "TruthLogWriter", "edge_series", "flying_mask", "has_data_row", "load_trajectory", "read_csv", "read_edges",
+    "read_events", "read_segments", "read_summary", "segment_edge_rows", "summarize", "summarize_segments",
+    "validate_segments", "waypoint_times", "write_commands_csv", "write_edge_rows_csv", "write_edges_csv",
+    "write_segments", "write_summary", "write_trajectory_csv",
 ]

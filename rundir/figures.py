@@ -225,3 +225,28 @@ def summarize_segments(traj: Trajectory, spec: FigureSpec, segments_doc: dict[st
         "source": source,
         "t_engage_s": float(t_engage_s),
     }
+
+
+def segment_edge_rows(t_s: np.ndarray, positions_m: np.ndarray, spec: FigureSpec,
+                      segments_doc: dict[str, Any]) -> np.ndarray:
+    """edges.csv rows (R, 8), columns of :data:`rundir.schema.EDGES`, time-major, for a run that may have
+    re-planned: at each mission time ``t_s`` (T,) in a segment's [t0_s, t_end_s] (t_end_s null: on to the
+    end) the distance, error and bounds of that segment's edges, its bounds restarted at its t0_s, and the
+    segment's index. Times between a segment's end and the next one's t0 (the hold of a re-plan) have no
+    rows. ``positions_m`` (T, n, 3); ``spec`` as in :func:`summarize_segments`."""
+    t = np.asarray(t_s, dtype=float)
+    pieces = []
+    for seg in segments_doc["segments"]:
+        t0 = float(seg["t0_s"])
+        end = np.inf if seg["t_end_s"] is None else float(seg["t_end_s"])
+        nxt = [float(s["t0_s"]) for s in segments_doc["segments"] if s["index"] == seg["index"] + 1]
+        w = (t >= t0 - 1e-9) & (t <= end + 1e-9) & (t < (nxt[0] if nxt else np.inf) - 1e-9)
+        if not w.any():
+            continue
+        sspec = _segment_spec(spec, seg)
+        d, e, rl, ru = edge_series(t[w] - t0, positions_m[w], sspec)
+        m = len(sspec.edge_i)
+        k = int(w.sum())
+        pieces.append(np.column_stack([np.repeat(t[w], m), np.tile(sspec.edge_i, k), np.tile(sspec.edge_j, k),
+                                       d.ravel(), e.ravel(), rl.ravel(), ru.ravel(), np.full(k * m, seg["index"])]))
+    return np.concatenate(pieces) if pieces else np.zeros((0, 8))

@@ -4,7 +4,8 @@
 - :class:`TruthLogWriter`: ``formation sim --run-dir``, whole-line ``os.write`` calls so that a killed
   simulator leaves only complete rows;
 - :func:`write_trajectory_csv`, :func:`write_edges_csv`, :func:`write_commands_csv`: whole tables at
-  once from arrays (``formation simulate``, the demo's truth run);
+  once from arrays (``formation simulate``, the demo's truth run); :func:`write_edge_rows_csv`: edges.csv
+  from long rows (the demo's truth run after a re-plan);
 - :func:`write_summary`: ``summary.json`` (every writer); :func:`write_segments`: ``segments.json``
   (the ground station).
 
@@ -176,6 +177,13 @@ def write_edges_csv(path: str | Path, t_s: np.ndarray, edge_i: np.ndarray, edge_
                             np.asarray(distance_m).ravel(), np.asarray(error_m).ravel(),
                             np.asarray(rho_low_m).ravel(), np.asarray(rho_up_m).ravel(), np.repeat(seg, m)])
     _savetxt(Path(path), EDGES.header, rows, ["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f", "%d"])
+
+
+def write_edge_rows_csv(path: str | Path, rows: np.ndarray) -> None:
+    """edges.csv from long rows (R, 8) in the column order of :data:`rundir.schema.EDGES`, as
+    :func:`rundir.figures.segment_edge_rows` makes them (a run that re-planned: the edges change)."""
+    r = np.asarray(rows, dtype=float).reshape(-1, len(EDGES.columns))
+    _savetxt(Path(path), EDGES.header, r, ["%.3f", "%d", "%d", "%.5f", "%.5f", "%.5f", "%.5f", "%d"])
 
 
 def write_commands_csv(path: str | Path, t_s: np.ndarray, velocity_m_s: np.ndarray, human_m_s: np.ndarray,

@@ -89,3 +89,15 @@ def test_a_continue_run_is_judged_segment_by_segment(tmp_path: Path) -> None:
     row = table.splitlines()[2]
     assert row.split()[:7] == ["continue-follower-silent", "8", "2", "1", "0", "0", "3.06/3.06"]
     assert "NOT JUDGED (1): no segments.json" in row and math.isfinite(res.max_bound_ratio)
+
+
+def test_demo_truth_edges_follow_the_segments(tmp_path: Path) -> None:
+    from formation.demo import _write_truth_run
+
+    traj, doc = truth_flight()
+    _write_truth_run(load_scenario(S1), traj, TE, TE + 40.0, tmp_path, doc)
+    e = rundir.read_edges(tmp_path / rundir.EDGES.name)
+    after = e["t_s"] > 20.0 + 1e-9
+    assert set(e["segment"][~after]) == {0} and set(e["segment"][after]) == {1}
+    assert not np.isin(e["i"][after], [2]).any() and not np.isin(e["j"][after], [2]).any()
+    assert float(np.abs(e["error_m"]).max()) < 1e-4  # the exact shape, every segment on its own graph

@@ -200,3 +200,19 @@ def test_edges_segment_column_written_and_read(tmp_path: Path) -> None:
     bad.write_text(EDGES.header + "\n0.0,1,0,3.0,0.0,1.0,1.0,0.5\n")
     with pytest.raises(RunDataError, match="'segment' must hold non-negative integers"):
         rundir.read_edges(bad)
+
+
+def test_segment_edge_rows_restart_the_bounds_and_skip_the_hold(tmp_path: Path) -> None:
+    t_m, p = base_traj()
+    sel = t_m >= 0
+    rows = rundir.segment_edge_rows(t_m[sel], p[sel], fig_spec(WAYPOINTS), doc())
+    t, seg = rows[:, 0], rows[:, 7]
+    assert set(seg[t <= 20.0]) == {0} and set(seg[t >= 21.0]) == {1}
+    assert not ((t > 20.0 + 1e-9) & (t < 21.0 - 1e-9)).any()  # the hold between the loss and the re-plan
+    assert (seg == 0).sum() == 6 * 201 and (seg == 1).sum() == 3 * 391  # 0..20 s and 21..60 s at 0.1 s
+    at21 = rows[np.isclose(t, 21.0) & (rows[:, 1] == 1) & (rows[:, 2] == 0)][0]
+    assert at21[5] == pytest.approx(D_LEADER - 1.0) and at21[6] == pytest.approx(6.0 - D_LEADER)  # rho(0) again
+    rundir.write_edge_rows_csv(tmp_path / EDGES.name, rows)
+    back = rundir.read_edges(tmp_path / EDGES.name)
+    assert back["segment"].tolist() == seg.tolist()
+    np.testing.assert_allclose(back["rho_up_m"], rows[:, 6], atol=1e-5)
