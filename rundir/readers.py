@@ -185,7 +185,9 @@ def validate_segments(doc: Any, path: str | Path) -> None:
     Raises RunDataError naming ``path`` and the key: a missing or mistyped key, a vehicle index outside
     0..n-1, a leader that is not the first of its vehicles, an edge whose ends do not both fly the
     segment, a d* per edge missing, segments out of order (``index`` = position, ``t0_s`` increasing,
-    ``t_end_s`` not before ``t0_s``), or a ``final`` that is neither "completed" nor "land_all: ...".
+    ``t_end_s`` not before ``t0_s``, every segment but the last ending by the next one's ``t0_s``: null,
+    "until the run's end", is the last one's only), or a ``final`` that is neither "completed" nor
+    "land_all: ...".
     """
     def fail(key: str, problem: str) -> RunDataError:
         return RunDataError(path, f"{key}: {problem}")
@@ -232,6 +234,10 @@ def validate_segments(doc: Any, path: str | Path) -> None:
         prev_t0 = seg["t0_s"]
         if seg["t_end_s"] is not None and seg["t_end_s"] < seg["t0_s"]:
             raise fail(f"{at}.t_end_s", f"{seg['t_end_s']} is before t0_s {seg['t0_s']}")
+        if k > 0 and (segs[k - 1]["t_end_s"] is None or segs[k - 1]["t_end_s"] > seg["t0_s"]):
+            # null means "until the run's end": only the last segment may say so
+            raise fail(f"segments[{k - 1}].t_end_s", f"must end by the next segment's t0_s {seg['t0_s']}, got "
+                                                     f"{segs[k - 1]['t_end_s']!r}")
         veh = seg["vehicles"]
         if not isinstance(veh, list) or len(veh) < 2:
             raise fail(f"{at}.vehicles", f"must list at least 2 vehicles (a formation), got {veh!r}")

@@ -170,6 +170,8 @@ def _broken(change: Any) -> dict[str, Any]:
     (lambda d: d["segments"][1].update(lost=[2]), r"both lost and flying"),
     (lambda d: d["segments"][0].update(vehicles=[0, 1, 2, 7]), r"vehicle index 0\.\.3, got 7"),
     (lambda d: d["segments"][0].update(t_end_s=-1.0), r"is before t0_s"),
+    (lambda d: d["segments"][0].update(t_end_s=None), r"segments\[0\]\.t_end_s: must end by the next segment's"),
+    (lambda d: d["segments"][0].update(t_end_s=22.0), r"segments\[0\]\.t_end_s: must end by the next segment's"),
     (lambda d: d["losses"][0].update(landed_t_s="soon"), r"losses\[0\]\.landed_t_s: must be a finite number or null"),
     (lambda d: d["losses"][0].update(sysid=0), r"losses\[0\]\.sysid: must be a MAVLink system id"),
 ])
