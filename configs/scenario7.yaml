@@ -30,7 +30,7 @@
 #   flown bounds is 0.05 x 22.6 x 4.44 = 5.0 /s here (scenario 1: 5.6 /s, lambda_max 5), below the 12 /s that
 #   limit-cycled over MAVLink.
 name: scenario7
-description: Seven quadrotors, pentagonal bipyramid (leader and successor at the apexes), three waypoints, flies on after a lost vehicle.
+description: Seven quadrotors, pentagonal bipyramid (leader and successor at the apexes), five waypoints, flies on after a lost vehicle.
 origin:
   latitude_deg: 47.397742
   longitude_deg: 8.545594
@@ -96,12 +96,21 @@ navigation:
   max_speed_m_s: 2.0
   slow_radius_m: 3.0
   max_accel_m_s2: 1.0
-  waypoint_tolerance_m: 1.0
+  # The waypoint rule is on the centroid (section 4.2, control/law.py) while the navigation steers the LEADER onto
+  # the waypoint, so the tolerance must exceed the centroid's distance from the leader: 2.25 m with all seven
+  # (the leader is an apex, the centroid the pentagon's centre), 2.34 m after losing a pentagon vertex
+  # (|7 c - o_k| / 6), 1.96 m after then losing the leader (vehicle 6 leads four of the pentagon). 3.0 m leaves
+  # >= 0.66 m for the centroid's error (the mean of the vehicles' errors). With 1.0 m (scenario 1's) the first
+  # flight parked the leader on waypoint 1 for 240 s with the centroid 2.25 m off, and timed out.
+  waypoint_tolerance_m: 3.0
   start_m: [0.0, 0.0, 8.0]       # r_c 6.1 above the floor, and vehicle 6 (3.857 m below) 4.14 m up
   waypoints_m:
     - [18.0, 2.0, 9.0]           # 10.4 m from obstacle 1 (inflated 7.6 m), 11.0 m from obstacle 2 (8.6 m)
     - [36.0, 4.0, 9.0]           # 12.3 m from obstacle 3 (7.6 m), 16.0 m from obstacle 2; floor + r_c 6.1 below
     - [26.0, 20.0, 10.0]         # 9.8 m from obstacle 3, 19.1 m from obstacle 1
+    # two more, so the mission (about 89 m, 50 s) outlasts bench faults' losses at 20 s and 35 s after engagement
+    - [8.0, 22.0, 10.0]          # 15.4 m from obstacle 1; 20.9 m from the workspace centre
+    - [0.0, 8.0, 9.0]            # 13.4 m from obstacle 1; 20.4 m from the workspace centre
   hold_after_last_s: 12.0
 human:
   max_speed_m_s: 1.5
@@ -111,7 +120,7 @@ human:
   clearance_band_m: [0.5, 2.5]
 simulation:
   rate_hz: 100
-  max_duration_s: 240            # about 55 m of waypoints at <= 2 m/s plus the 12 s hold, and the re-plans' holds
+  max_duration_s: 240            # about 89 m of waypoints at <= 2 m/s plus the 12 s hold, and the re-plans' holds
   log_rate_hz: 20
 vehicles:
   count: 7
