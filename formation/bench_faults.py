@@ -14,6 +14,11 @@ Cases (scenario 1; faults at simulated t = ``FAULT_T_S``, while the formation is
   the vehicles stop by their own setpoint timeout, the ground station's timing watchdog holds and lands;
 - ``signed``: signing on (``formation keygen``, ``sim/gcs --key``), an intruder sends unsigned and
   wrongly signed commands, setpoints and MANUAL_CONTROL.
+- ``continue-*`` (issue 15, flown with ``safety.on_vehicle_loss`` from ``--loss-mode``; faults 20 s after
+  ENGAGEMENT, ``formation sim --faults-on-sigusr1``): ``follower-silent``, ``leader-silent``, ``motor``,
+  ``mode``, ``two-followers`` (silent 15 s apart), ``follower-then-leader`` (the 7-vehicle case of
+  configs/scenario7.yaml). Their table (:func:`format_loss_table`) prints each continue row beside the
+  land_all row of the same fault; continue rows come from the truth per segment (:func:`_judge_segments`).
 
 Columns: runs, missions completed (every waypoint reached, from truth), bound breaches (runs whose
 truth ``max_bound_ratio`` >= 1 over the engaged window up to the ground station's first safety action
@@ -84,8 +89,9 @@ class Case:
     stall_gcs_extra_s: float | None = None
     stall_at: str = STALL_AT
     # a lost-vehicle case of issue 15: its faults' t_s count from ENGAGEMENT, not from the simulator's start
-    # (placed at run time from a probe flight's engagement time, see probe_engagement), and it flies with
-    # safety.on_vehicle_loss set in the run's scenario copy (--loss-mode: continue, land_all or both)
+    # (formation sim --faults-on-sigusr1, signalled when the ground station's events.log shows the engagement),
+    # and it flies with safety.on_vehicle_loss set in the run's scenario copy (--loss-mode: continue, land_all
+    # or both)
     loss: bool = False
 
 
@@ -349,53 +355,19 @@ def _fleet(sc_path: Path, count: int, work: Path, base_port: int, speedup: float
     return sim_cmd, gcs_cmd, ports, joy_port
 
 
-def probe_engagement(work: Path, base_port: int, speedup: float, *, scenario: Path = SCENARIO, seed: int = 1,
-                     lockstep: bool = True, timeout_s: float = 150.0) -> float:
-    """The simulated time (s since the simulator started) at which ``scenario``'s formation engages: a
-    fault-free flight up to the ground station's "-> engaged" line, then SIGTERM (it lands every vehicle
-    and writes summary.json with ``t_engage_vehicle_s``). The lost-vehicle cases place their faults from it
-    (:data:`AFTER_ENGAGE_S`): the simulator counts fault times from its start and never learns when the
-    ground station engaged, and take-off plus the flight to the hover positions take a scenario-, speed-up-
-    and lockstep-dependent while (22-23 s in lockstep at speed-up 8 with scenario 1, measured). Raises
-    RuntimeError when the probe does not engage."""
-    from scenario import load_scenario
-
-    work.mkdir(parents=True, exist_ok=True)
-    sc_path = write_scenario(work / SCENARIO_YAML, (), scenario)
-    sim_cmd, gcs_cmd, _, _ = _fleet(sc_path, load_scenario(sc_path).vehicles.count, work, base_port, speedup, seed,
-                                    lockstep)
-    with open(work / "sim.out", "w") as sim_out, open(work / "gcs.out", "w") as gcs_out:
-        sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
-        gcs: subprocess.Popen | None = None
-        try:
-            _wait_text(work / "sim.out", "Ctrl-C to stop", 60.0, sim)
-            gcs = subprocess.Popen(gcs_cmd("G"), stdout=gcs_out, stderr=subprocess.STDOUT)
-            engaged = _wait_text(work / "G" / EVENTS_LOG, "-> engaged", timeout_s, gcs)
-            gcs.terminate()  # SIGTERM: lands, disarms, writes summary.json
-            try:
-                gcs.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                pass
-        finally:
-            if gcs is not None:
-                _stop(gcs)
-            _stop(sim)
-    summary_path = work / "G" / SUMMARY_JSON
-    te = json.loads(summary_path.read_text()).get("t_engage_vehicle_s") if summary_path.exists() else None
-    if not engaged or te is None:
-        raise RuntimeError(f"the engagement probe in {work} did not engage (see {work / 'gcs.out'})")
-    return float(te)
-
-
 def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed: int = 1,
              timeout_s: float = 150.0, lockstep: bool = True, *, scenario: Path = SCENARIO,
-             loss_mode: str = "continue", engage_s: float | None = None) -> Result:
+             loss_mode: str = "continue") -> Result:
     """Fly one case in ``work`` (created) on UDP ports base_port..base_port+9; returns the figures.
 
     ``scenario`` is flown with its own vehicle count (at most :data:`MAX_VEHICLES`). A ``loss`` case flies
-    with ``safety.on_vehicle_loss: loss_mode`` in the run's scenario copy and its faults at ``engage_s``
-    (the simulated engagement time, :func:`probe_engagement`) plus their t_s; ``continue`` runs are judged
-    from the truth segment by segment (:func:`_judge_segments`, on the ground station's segments.json).
+    with ``safety.on_vehicle_loss: loss_mode`` in the run's scenario copy and its faults' t_s counted from
+    the engagement: the simulator runs with ``--faults-on-sigusr1`` (it never sees the engagement; scripted
+    fault times count from its start, and take-off plus the flight to the hover positions take 15-23 s of
+    simulated time at speed-up 8 in lockstep, varying run to run) and gets SIGUSR1 as soon as the ground
+    station's events.log shows "-> engaged" (a poll every 50 ms wall: at speed-up 8 up to about 0.4 s of
+    vehicle time late; each run reports where its first fault fell). ``continue`` runs are judged from the
+    truth segment by segment (:func:`_judge_segments`, on the ground station's segments.json).
 
     A ``stall_gcs_extra_s`` case always flies WITHOUT lockstep, whatever ``lockstep`` says: in lockstep the
     simulator's clock waits for a silent ground station, so a stopped one would stop the vehicles' time
@@ -407,10 +379,6 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
     if case.stall_gcs_extra_s is not None:
         lockstep = False
     faults = case.faults
-    if case.loss:
-        if engage_s is None:
-            raise ValueError(f"case {case.name}: its faults count from engagement; pass engage_s (probe_engagement)")
-        faults = tuple({**f, "t_s": round(engage_s + float(f["t_s"]), 3)} for f in case.faults)
     work.mkdir(parents=True, exist_ok=True)
     sc_path = write_scenario(work / SCENARIO_YAML, faults, scenario, loss_mode if case.loss else None)
     sc = load_scenario(sc_path)
@@ -425,8 +393,9 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
 
         write_key(str(key_file), force=True)
         key_args = ["--key", str(key_file)]
+    sim_args = (*case.sim_args, "--faults-on-sigusr1") if case.loss else case.sim_args
     sim_cmd, gcs_cmd, ports, joy_port = _fleet(sc_path, n, work, base_port, speedup, seed, lockstep,
-                                               case.sim_args, tuple(key_args))
+                                               sim_args, tuple(key_args))
 
     sim_out = open(work / "sim.out", "w")  # noqa: SIM115 - closed below
     sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=subprocess.STDOUT)
@@ -452,6 +421,8 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
             stall_s = sc.safety.setpoint_timeout_s + case.stall_gcs_extra_s  # vehicle seconds
             res.details.update(_stall_gcs(gcs, work / "G" / EVENTS_LOG, case.stall_at, stall_s, speedup,
                                           timeout_s))
+        elif case.loss and _wait_text(work / "G" / EVENTS_LOG, "-> engaged", timeout_s, gcs) and sim.poll() is None:
+            os.kill(sim.pid, signal.SIGUSR1)  # the faults' clock starts now (formation sim --faults-on-sigusr1)
         try:
             res.gcs_code = gcs.wait(timeout_s)
         except subprocess.TimeoutExpired:
@@ -512,13 +483,16 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
             res.details["truth"] = full
         except ValueError as exc:
             res.details["truth_error"] = str(exc)
-        if faults and abort_t is not None:
-            res.reaction_s = te + abort_t - faults[0]["t_s"]
+        fault_t = _first_fault_t(events) if case.loss else (faults[0]["t_s"] if faults else None)
+        if fault_t is not None and abort_t is not None:
+            res.reaction_s = te + abort_t - fault_t
         if "stall_start_vehicle_s" in res.details and abort_t is not None:  # from the stall's start: it includes
             res.reaction_s = te + abort_t - res.details["stall_start_vehicle_s"]  # the stall itself
             res.details["reaction_after_sigcont_s"] = res.reaction_s - res.details["stall_vehicle_s"]
-        if case.loss:
-            res.fault_after_engage_s = float(faults[0]["t_s"]) - float(te)
+        if case.loss and fault_t is not None:
+            res.fault_after_engage_s = fault_t - float(te)
+            armed = [e["t_s"] for e in events if e["kind"] == "faults_armed"]
+            res.details["armed_after_engage_s"] = armed[0] - float(te) if armed else None
     if case.loss and loss_mode == "continue":
         _judge_segments(res, g_dir, traj, sc, te, summary)
     if case.signed:
@@ -528,6 +502,12 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
         res.details["key_leaks"] = leaks
         res.details["intruder_sent"] = intruder.sent if intruder is not None else 0
     return res
+
+
+def _first_fault_t(events: list[dict]) -> float | None:
+    """Simulated time of the first fault that started (the truth's events.jsonl); None: none did."""
+    starts = [float(e["t_s"]) for e in events if e["kind"] == "fault" and e.get("detail", {}).get("phase") == "start"]
+    return min(starts) if starts else None
 
 
 def _judge_segments(res: Result, g_dir: Path, traj: Any, sc: Any, te: float | None, summary: dict[str, Any]) -> None:
@@ -656,9 +636,9 @@ each; the table comes from the simulator's truth: missions completed, bound brea
 packets rejected, reaction times.
 
 The continue-* cases (issue 15) lose vehicles 20 s after engagement (and a second one 15 s later) and
-fly with safety.on_vehicle_loss from --loss-mode written into the run's scenario copy; a probe flight
-per speed-up first measures when the formation engages, since fault times count from the simulator's
-start. Their rows come from the truth judged segment by segment on the ground station's segments.json."""
+fly with safety.on_vehicle_loss from --loss-mode written into the run's scenario copy; their fault
+times count from the engagement (formation sim --faults-on-sigusr1, signalled when the ground station
+logs it). Their rows come from the truth judged segment by segment on the ground station's segments.json."""
 
 EXAMPLES = (
     ("formation bench faults", "every case, 3 runs each at speed-up 8"),
@@ -746,13 +726,6 @@ def run(args: argparse.Namespace) -> int:
             real = max(1, args.real_time_runs) if name in stall else min(args.real_time_runs, args.runs)
             plan += [(name, mode, 1.0, k) for k in range(real)]
     plan.sort(key=lambda x: x[2])  # the real-time runs (longest) first
-    # the lost-vehicle cases place their faults after engagement: one probe flight per speed-up finds it
-    engage: dict[float, float] = {}
-    for sp in sorted({sp for name, _, sp, _ in plan if CASES[name].loss}):
-        engage[sp] = probe_engagement(root / f"probe-x{sp:g}", args.base_port, sp, scenario=scenario,
-                                      lockstep=not args.free_run)
-        print(f"engagement probe x{sp:g}: engaged at simulated t = {engage[sp]:.2f} s; lost-vehicle faults at "
-              f"t = {engage[sp] + AFTER_ENGAGE_S:.2f} s", file=sys.stderr, flush=True)
     cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     free: list[int] = list(range(args.jobs))
     lock = threading.Lock()
@@ -766,8 +739,7 @@ def run(args: argparse.Namespace) -> int:
                 os.sched_setaffinity(0, {cores[slot]})  # this thread; the processes it starts inherit it
             label = loss_label(name, mode) if mode else name
             r = run_case(CASES[name], root / f"{label}-x{speedup:g}-{k + 1}", args.base_port + 10 * slot, speedup,
-                         seed=k + 1, lockstep=not args.free_run, scenario=scenario, loss_mode=mode or "continue",
-                         engage_s=engage.get(speedup))
+                         seed=k + 1, lockstep=not args.free_run, scenario=scenario, loss_mode=mode or "continue")
         finally:
             if cores:
                 os.sched_setaffinity(0, set(cores))
@@ -795,7 +767,7 @@ def run(args: argparse.Namespace) -> int:
         print(format_loss_table([row for row in loss_rows if row[3]], contact_m))
     if args.json_file:
         Path(args.json_file).write_text(json.dumps(
-            {"scenario": str(scenario), "engagement_probe_s": {f"{k:g}": v for k, v in engage.items()},
+            {"scenario": str(scenario),
              "cases": [{"case": label, "speedup": sp, "loss_mode": mode or None, "runs": [
                  {k: v for k, v in r.__dict__.items() if k != "details"} for r in rs]}
                  for label, mode, sp, rs in [(n_, "", sp, rs) for n_, sp, rs in rows] + loss_rows]},

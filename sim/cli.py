@@ -114,6 +114,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "only correctly signed input is accepted, telemetry is signed")
     parser.add_argument("--no-faults", action="store_true",
                         help="ignore the SCENARIO's faults: timeline")
+    parser.add_argument("--faults-on-sigusr1", action="store_true",
+                        help="the SCENARIO's fault times count from the simulated time at which this process gets "
+                             "SIGUSR1 (none fires before), for harnesses that place faults after an event they see, "
+                             "like formation bench faults after the formation engaged")
     parser.add_argument("--lockstep", action="store_true",
                         help="tests and batch runs only: once a ground station streams setpoints, simulated time "
                              "waits for it (at most --lockstep-lead-s past the newest setpoint stamp), so a busy "
@@ -193,7 +197,7 @@ def build_server(args: argparse.Namespace) -> Any:
                      seed=args.seed, log_dir=args.run_dir, outs=args.out, params=params,
                      physics_hz=args.physics_hz, ready_delay_s=args.ready_delay_s, stream_on_boot=stream,
                      noise=noise, impairment=spec, impair_vehicles=impair_vehicles, signing_key=key,
-                     **_lockstep_kwargs(args))
+                     faults_on_signal=bool(getattr(args, "faults_on_sigusr1", False)), **_lockstep_kwargs(args))
 
 
 def _lockstep_kwargs(args: argparse.Namespace) -> dict[str, Any]:
@@ -224,6 +228,8 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    if getattr(args, "faults_on_sigusr1", False):
+        old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda signum, frame: server.arm_faults())
     print(server.table(), flush=True)
     if server.lockstep:
         print(f"formation sim: lockstep with the ground station's setpoints (lead {server.lockstep_lead_s:g} s "
@@ -238,7 +244,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation sim: MAVLink 2 signing on from boot, key fingerprint {server.key_fingerprint} "
               "(unsigned input is refused)", flush=True)
     if server.faults.pending:
-        print(f"formation sim: {len(server.faults.pending)} scripted fault(s) from {args.scenario}", flush=True)
+        print(f"formation sim: {len(server.faults.pending)} scripted fault(s) from {args.scenario}"
+              + (", their times counted from SIGUSR1" if server.faults.t_ref_s is None else ""), flush=True)
     try:
         server.run(stop)
     finally:

@@ -19,11 +19,18 @@ simulated seconds since the simulator started. Kinds:
 
 Every start (and the end of a timed silent / motor / gust fault) is an event: kind ``fault`` with
 ``detail.fault`` = the kind and ``detail.phase`` = ``start`` or ``end``.
+
+Deferred (``FaultRunner(deferred=True)``, ``formation sim --faults-on-sigusr1``): the timeline's ``t_s``
+count from the simulated time of :meth:`FaultRunner.arm` instead of the start, and nothing fires before
+it; arming is an event of kind ``faults_armed`` (``detail.t_ref_s``). A harness that knows when a fault
+should come (``formation bench faults``: 20 s after the ground station engaged the formation, an event
+the simulator never sees) arms it then.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -65,7 +72,7 @@ class FaultRunner:
     """
 
     def __init__(self, faults: Sequence[Fault], fleet: Any, autopilots: Sequence[Any],
-                 emit: Callable[[int | None, str, Any], None]) -> None:
+                 emit: Callable[[int | None, str, Any], None], deferred: bool = False) -> None:
         self.fleet = fleet
         self.autopilots = autopilots
         self.emit = emit
@@ -81,6 +88,8 @@ class FaultRunner:
         self._silent = [0] * n  # active silent faults per vehicle (float('inf') ends never)
         self._gusts: list[Fault] = []
         self.applied: list[dict[str, Any]] = []
+        # the simulated time the timeline counts from: 0 (the start), or None until arm() when deferred
+        self.t_ref_s: float | None = None if deferred else 0.0
 
     @property
     def active(self) -> bool:
@@ -89,7 +98,19 @@ class FaultRunner:
     def silent(self, i: int) -> bool:
         return self._silent[i] > 0
 
+    def arm(self, t: float) -> bool:
+        """Start a deferred timeline at simulated time ``t``: every fault's t_s now counts from ``t``.
+        Returns False (and does nothing) when the timeline is not deferred or is already armed."""
+        if self.t_ref_s is not None:
+            return False
+        self.t_ref_s = float(t)
+        self.pending = [replace(f, t_s=round(f.t_s + self.t_ref_s, 6)) for f in self.pending]
+        self.emit(None, "faults_armed", {"t_ref_s": round(self.t_ref_s, 3), "faults": len(self.pending)})
+        return True
+
     def tick(self, t: float) -> None:
+        if self.t_ref_s is None:  # deferred and not armed yet: nothing fires
+            return
         eps = 1e-9
         while self._ends and self._ends[0][0] <= t + eps:
             _, _, f = self._ends.pop(0)

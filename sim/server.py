@@ -46,7 +46,8 @@ Link impairments (``impairment``, :mod:`sim.impair`): per impaired vehicle an up
 :class:`sim.impair.Impairment` sharing one outage chain, fed with SIMULATED time, so delays and
 outages are the same in vehicle time at any ``speedup``; released once per chunk. Signing
 (``signing_key``): every vehicle boots with MAVLink 2 signing on (see :mod:`sim.signing`).
-Scripted faults (``faults``, default ``world.faults``): :mod:`sim.faults`. At shutdown every vehicle
+Scripted faults (``faults``, default ``world.faults``): :mod:`sim.faults`; with ``faults_on_signal`` their
+times count from :meth:`SimServer.arm_faults` (``formation sim --faults-on-sigusr1``). At shutdown every vehicle
 gets one ``link_stats`` event (impairment counters, rejections, silent drops).
 """
 
@@ -151,7 +152,7 @@ class SimServer:
                  impair_vehicles: Sequence[int] | None = None, signing_key: bytes | None = None,
                  faults: Sequence[Fault] | None = None, lockstep: bool = False,
                  lockstep_lead_s: float = LOCKSTEP_LEAD_S, lockstep_wait_s: float = LOCKSTEP_WAIT_S,
-                 ports: str = "base") -> None:
+                 ports: str = "base", faults_on_signal: bool = False) -> None:
         if autopilot not in AUTOPILOTS:
             raise SimError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
         if ports not in LAYOUTS:
@@ -241,9 +242,11 @@ class SimServer:
         # scripted faults
         try:
             timeline = scripted_faults(world.faults if faults is None else faults, n)
-            self.faults = FaultRunner(timeline, self.fleet, self.autopilots, self._emit)
+            self.faults = FaultRunner(timeline, self.fleet, self.autopilots, self._emit, deferred=faults_on_signal)
         except ValueError as exc:
             raise SimError(str(exc)) from None
+        # set by arm_faults() (a signal handler may call it); the next physics chunk arms the deferred timeline
+        self._arm_faults = threading.Event()
         self._sel: selectors.BaseSelector | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -602,6 +605,8 @@ class SimServer:
         E, R, Q = f.euler_rad.tolist(), f.rates_frd.tolist(), f.quat_wxyz.tolist()
         L = f.landed.tolist()
         M = f.motor_rad_s.mean(axis=1).tolist()
+        if self._arm_faults.is_set() and self.faults.t_ref_s is None:
+            self.faults.arm(t)
         if self.faults.active:
             self.faults.tick(t)
         if self._impaired:
@@ -672,6 +677,11 @@ class SimServer:
         st["tx_errors"] += port.tx_errors - before[2]
 
     # ------------------------------------------------------------------ events and logs
+    def arm_faults(self) -> None:
+        """Start a deferred fault timeline (``faults_on_signal``) at the end of the next physics chunk; safe
+        to call from a signal handler or another thread. No effect on a timeline that counts from the start."""
+        self._arm_faults.set()
+
     def _emit(self, i: int | None, kind: str, detail: Any) -> None:
         ev = {"t_s": round(self.fleet.t_s, 3), "id": i, "kind": kind, "detail": detail}
         if len(self.events) < MAX_EVENTS_KEPT:

@@ -92,6 +92,28 @@ def test_silent_for_good():
     assert srv.faults.silent(0)
 
 
+def test_deferred_faults_count_from_arming():
+    """--faults-on-sigusr1: nothing fires before arm_faults(); then t_s counts from the arming time."""
+    srv = SimServer(default_world(1), quiet=True, ready_delay_s=0.5, faults=[Fault(1.0, "silent", 0, duration_s=1.0)],
+                    faults_on_signal=True)
+    srv.step_offline(1)
+    gcs = OfflineGCS(srv, 0)
+    gcs.run_for(3.0)  # well past t_s = 1 s: still talking, nothing started
+    assert _faults(srv) == [] and not srv.faults.silent(0) and srv.faults.t_ref_s is None
+    srv.arm_faults()
+    gcs.run_for(0.5)
+    armed = [e for e in srv.events if e["kind"] == "faults_armed"]
+    assert len(armed) == 1 and armed[0]["detail"]["faults"] == 1
+    t_ref = armed[0]["detail"]["t_ref_s"]
+    assert 3.0 <= t_ref <= 3.1  # the first physics chunk after the call
+    gcs.run_for(2.5)
+    start, end = _faults(srv)[0], _faults(srv, "end")[0]
+    assert start["t_s"] == pytest.approx(t_ref + 1.0, abs=0.011) and end["t_s"] == pytest.approx(t_ref + 2.0, abs=0.011)
+    srv.arm_faults()  # arming twice changes nothing
+    gcs.run_for(0.1)
+    assert len([e for e in srv.events if e["kind"] == "faults_armed"]) == 1
+
+
 def test_motor_fault_drops_thrust_and_recovers():
     srv, gcs = _server([Fault(6.0, "motor", 0, 1.0, motor=2, thrust_factor=0.5)])
     take_off_for_fuzz(gcs, "ardupilot")
