@@ -62,7 +62,17 @@ from gcs.station import GroundStation, StartupError
 from gcs.status import StatusLine
 from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
-from rundir import SUMMARY_JSON, TRAJECTORY, RunDirWriter, load_trajectory, summarize, write_summary
+from rundir import (
+    SEGMENTS_JSON,
+    SUMMARY_JSON,
+    TRAJECTORY,
+    RunDirWriter,
+    load_trajectory,
+    summarize,
+    summarize_segments,
+    write_segments,
+    write_summary,
+)
 from scenario.adapt import check_spec, figure_spec, replanned_control_spec
 from scenario.model import Scenario
 
@@ -890,7 +900,9 @@ class Mission:
             if self.human is not None:
                 self.human.new_leader(vs[vertices[0]].sysid)
         now = self.mission_time() or 0.0
-        self.segments[-1]["t_end_s"] = now
+        # the segment flown ends where the supervisor held for the loss: the hold, the isolation and the re-plan
+        # belong to no formation (the lost vehicle's edges are dropped, the new bounds not yet started)
+        self.segments[-1]["t_end_s"] = min(self._loss_t if self._loss_t is not None else now, now)
         self.segments.append(segment_record(len(self.segments), now, vertices, plan.spec.edges, plan.spec.d_star, sc,
                                             str(plan.outcome), sorted(set(self.segments[-1]["lost"]) | set(lost)),
                                             f"lost {sorted(vs[k].sysid for k in lost)}: {plan.leader_rule}",
@@ -1196,7 +1208,8 @@ class Mission:
                 ia = np.asarray(act)
                 ei, ej = ia[out.edge_i], ia[out.edge_j]
             if self.run_dir is not None and self._log_trajectory:
-                self.run_dir.edges(tm, ei, ej, out.distance_m, out.error_m, out.rho_low_m, out.rho_up_m)
+                self.run_dir.edges(tm, ei, ej, out.distance_m, out.error_m, out.rho_low_m, out.rho_up_m,
+                                   segment=max(len(self.segments) - 1, 0))
                 self.run_dir.commands(tm, v_enu, u, out.human_weight)
         elif mode == "move" and self.move_targets is not None:
             v_enu = np.zeros((len(vs), 3))
@@ -1454,10 +1467,21 @@ class Mission:
             self.segments[-1]["t_end_s"] = self.t_land
             doc = {"n": len(self.vehicles), "segments": self.segments, "losses": self.losses,
                    "final": "completed" if self.complete_t is not None else f"land_all: {self.result_reason}"}
-            write_summary(self.run_dir.path / "segments.json", doc)
+            write_segments(self.run_dir.path / SEGMENTS_JSON, doc)
             summary["segments"] = len(self.segments)
             summary["losses"] = self.losses
             summary["flying_at_end"] = [self.vehicles[k].sysid for k in self.active]
+            if len(self.segments) > 1 and self.t_engage is not None:
+                # after a re-plan the figures are the segments' (each on its own restarted bounds; waypoints
+                # by the centroid of the vehicles still flying), not the scenario graph's over every vehicle
+                try:
+                    traj = load_trajectory(self.run_dir.path / TRAJECTORY.name, len(self.vehicles))
+                    seg = summarize_segments(traj, figure_spec(self.scenario), doc, t_engage_s=0.0,
+                                             t_end_s=self.t_land, source="estimate",
+                                             contact_distance_m=2 * self.scenario.vehicles.radius_m)
+                    summary.update(seg)
+                except (ValueError, OSError) as exc:
+                    summary["segments_note"] = f"no segment figures: {exc}"
         rej: dict[str, int] = extra["rejected"]  # type: ignore[assignment]
         self.event("rejected input: " + ", ".join(f"{k} {v}" for k, v in rej.items() if k != "total")
                    + f" (total {rej['total']})")
