@@ -1059,7 +1059,37 @@ class Mission:
                 out[k] = p[k] if fresh else pred.stop_enu
         return out
 
+    def _obstacle_columns(self, targets: np.ndarray, movable: np.ndarray) -> np.ndarray:
+        """Hold targets pushed horizontally out of every obstacle's footprint that lies below them: from a
+        hold the vehicles come down vertically, and one held above an obstacle would land on it (seen: a
+        formation that went over an obstacle, held there by the timing watchdog, landed one vehicle on it).
+        The footprint: the obstacle's radius + the contact distance 2 x vehicles.radius_m + u."""
+        obs = self.scenario.workspace.obstacles
+        if not obs:
+            return targets
+        sc = self.scenario
+        reach = 2.0 * sc.vehicles.radius_m + distance_uncertainty(sc.vehicles.position_sigma_m)
+        out = targets.copy()
+        for o in obs:
+            c, r = np.asarray(o.center_m, dtype=float), float(o.radius_m)
+            for k in np.flatnonzero(movable):
+                if not np.all(np.isfinite(out[k])) or out[k, 2] < c[2] - r - reach:
+                    continue  # the obstacle is wholly above it: coming down misses it
+                d = out[k, :2] - c[:2]
+                n = float(np.linalg.norm(d))
+                if n >= r + reach:
+                    continue
+                d, n = (d, n) if n > 1e-6 else (np.array([1.0, 0.0]), 1.0)
+                out[k, :2] = c[:2] + d / n * (r + reach + HOVER_SLACK_M)
+        return out
+
+    def _columns_clear(self, p: np.ndarray) -> bool:
+        """No flying vehicle has an obstacle below it within its footprint (see _obstacle_columns)."""
+        movable = np.array([k in self.commanded for k in range(len(p))])
+        return bool(np.allclose(self._obstacle_columns(p, movable), p, atol=1e-9))
+
     def _clear_of_faulty(self, targets: np.ndarray, p: np.ndarray) -> np.ndarray:
+        targets = self._obstacle_columns(targets, np.array([k in self.commanded for k in range(len(targets))]))
         avoid = self._avoid_points(p)
         if not avoid:
             return targets
@@ -1088,32 +1118,35 @@ class Mission:
 
     async def _clear_of_lost_before_landing(self) -> None:
         """The others come down vertically: with a lost vehicle possibly hovering where it stopped, they
-        land only once each is land_clearance_m horizontally clear of it (or after a bounded wait)."""
-        if not self.lost:
+        land only once each is land_clearance_m horizontally clear of it, and no vehicle has an obstacle
+        below it (or after a bounded wait)."""
+        lost = {j for j in self.lost if j not in self.down}
+        if not lost and self._columns_clear(self.positions()):
             return
         clear = self.scenario.safety.land_clearance_m
-        lost = set(self.lost)
 
         def cleared() -> bool:
             if self._escort is not None:
                 return False
             p = self.positions()
             avoid = self._avoid_points(p)
-            return all(float(np.linalg.norm(p[k, :2] - avoid[j][:2])) >= clear - HOVER_SLACK_M
-                       for j in lost for k in range(len(p)) if k not in avoid and np.all(np.isfinite(p[k])))
+            return self._columns_clear(p) and all(
+                float(np.linalg.norm(p[k, :2] - avoid[j][:2])) >= clear - HOVER_SLACK_M
+                for j in lost if j in avoid for k in range(len(p)) if k not in avoid and np.all(np.isfinite(p[k])))
 
         # its timeout and braking, then the way out at hover speed (vehicle 0's clock may be a lost one's: its
-        # clock is extrapolated, so the wait still ends)
-        wait_s = (BRAKE_MAX_S + max(self.setpoint_timeout_s(self.vehicles[j].sysid) for j in lost)
-                  + 2.0 * clear / self.opt.hover_speed_m_s)
+        # clock is extrapolated, so the wait still ends); out of an obstacle's footprint at hover speed
+        biggest = max((o.radius_m for o in self.scenario.workspace.obstacles), default=0.0)
+        wait_s = (BRAKE_MAX_S + max((self.setpoint_timeout_s(self.vehicles[j].sysid) for j in lost), default=0.0)
+                  + 2.0 * max(clear, 2.0 * biggest) / self.opt.hover_speed_m_s)
         v = self.vehicles[0]
         try:
-            await wait_until(v, cleared, wait_s, "clear of the lost vehicle(s)")
+            await wait_until(v, cleared, wait_s, "clear of the lost vehicle(s) and of obstacles below")
             self.event(f"every vehicle {clear:g} m horizontally clear of lost vehicle(s) "
-                       f"{sorted(self.vehicles[j].sysid for j in lost)}: landing")
+                       f"{sorted(self.vehicles[j].sysid for j in lost)} and of obstacles below: landing")
         except VehicleTimeoutError:
             self.event(f"not every vehicle clear of lost vehicle(s) {sorted(self.vehicles[j].sysid for j in lost)} "
-                       f"after {wait_s:.1f} s: landing anyway")
+                       f"and of obstacles below after {wait_s:.1f} s: landing anyway")
 
     # -- control tick -------------------------------------------------------------------------
     def positions(self, ahead_s: float = 0.0) -> np.ndarray:

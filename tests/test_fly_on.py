@@ -206,3 +206,23 @@ def test_scenario_keys_for_flying_on_are_validated(tmp_path):
         (tmp_path / "bad.yaml").write_text(text.replace("  k_e: 0.05", f"  k_e: 0.05\n  successors: {bad}"))
         with pytest.raises(ConfigError, match=f"formation.successors.*{match}"):
             load_scenario(tmp_path / "bad.yaml")
+
+
+def test_hold_targets_leave_every_obstacle_footprint_before_the_vertical_landing():
+    """A vehicle held above an obstacle would land on it: its hold target moves horizontally to the
+    obstacle's radius + contact distance + u (+ slack) from its centre; one wholly above the obstacle's
+    reach or beside it stays; a vehicle the ground station no longer commands is not moved."""
+    from types import SimpleNamespace
+
+    from gcs.mission import HOVER_SLACK_M, Mission
+
+    m = SimpleNamespace(scenario=SC, commanded={0, 1, 2})
+    c = np.array(SC.workspace.obstacles[1].center_m)  # [20, 20, 12], radius 2
+    r = SC.workspace.obstacles[1].radius_m
+    reach = 2 * SC.vehicles.radius_m + 3 * np.sqrt(2) * SC.vehicles.position_sigma_m
+    t = np.array([c + [0.5, 0.3, 8.0], c + [r + reach + 0.5, 0.0, 9.0], c + [0.0, 0.0, -r - reach - 0.5],
+                  c + [0.2, 0.0, 9.0]])
+    out = Mission._obstacle_columns(m, t, np.array([True, True, True, False]))
+    assert np.linalg.norm(out[0, :2] - c[:2]) == pytest.approx(r + reach + HOVER_SLACK_M)
+    assert out[0, 2] == t[0, 2]  # horizontal only
+    np.testing.assert_allclose(out[1:], t[1:])  # beside it, wholly below it, not commanded

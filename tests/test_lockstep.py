@@ -157,7 +157,7 @@ def test_escort_flies_the_lost_vehicles_last_setpoint_until_its_timeout_then_zer
     events: list[str] = []
     m = SimpleNamespace(_escort=Escort(1, vel, 10.0, 10.8, start, [1]), vehicles=vehicles,
                         opt=SimpleNamespace(hover_gain_per_s=0.8, hover_speed_m_s=1.0), event=events.append,
-                        faulty=set(), hold_positions=None)
+                        faulty=set(), hold_positions=None, commanded=set(range(n)))
     m._clear_of_faulty = lambda targets, p: targets
     # on its predicted path: everyone gets its velocity (the lost one too, in case it still hears us)
     p = start + vel * 0.5
@@ -197,12 +197,15 @@ def _lost_mission(ages, reported_t, now=20.0, sigma_clear=3.0):
                                 position_t_s=reported_t[k], clock=clock) for k in range(3)]
     events: list[str] = []
     sc = SimpleNamespace(vehicles=SimpleNamespace(brake_accel_m_s2=2.5),
-                         safety=SimpleNamespace(land_clearance_m=sigma_clear), formation=SimpleNamespace(d_low_m=1.6))
+                         safety=SimpleNamespace(land_clearance_m=sigma_clear), formation=SimpleNamespace(d_low_m=1.6),
+                         workspace=SimpleNamespace(obstacles=()))
     m = SimpleNamespace(vehicles=vehicles, faulty=set(), lost={}, event=events.append, t_engage=0.0, scenario=sc,
                         position_ages=lambda: list(ages), positions=lambda: pos.copy(),
-                        setpoint_timeout_s=lambda sysid: 1.1, _cmd_hist=[(reported_t[1], np.tile(vel, (3, 1)))])
+                        setpoint_timeout_s=lambda sysid: 1.1, _cmd_hist=[(reported_t[1], np.tile(vel, (3, 1)))],
+                        commanded=set(range(3)), down=set(), recovering=False)
     m._predict_lost = lambda k: Mission._predict_lost(m, k)
     m._avoid_points = lambda p: Mission._avoid_points(m, p)
+    m._obstacle_columns = lambda t, movable: Mission._obstacle_columns(m, t, movable)
     return m, pos, events
 
 
