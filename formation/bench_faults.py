@@ -465,7 +465,7 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
     res.details["engaged"] = te is not None or "-> engaged" in events_log
     res.details["gcs_summary_note"] = summary.get("note", "")
     abort_t = _events_t(events_log, "abort (")
-    m = re.search(r"abort \\([A-Z]+\\): (.*)", events_log)
+    m = re.search(r"abort \([A-Z]+\): (.*)", events_log)
     res.abort_reason = m.group(1) if m else ""
     if case.stall_gcs_extra_s is not None:
         _stall_figures(res, g_dir, traj, events, sc, te, abort_t)

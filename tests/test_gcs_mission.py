@@ -112,7 +112,7 @@ def test_short_mission_completes_lands_and_writes_run_dir(missions, autopilot, p
     cent = np.array([traj[traj[:, 0] == t][:, 2:5].mean(axis=0) for t in t_vals[t_vals >= 0]])
     assert np.min(np.linalg.norm(cent - wp, axis=1)) <= 1.0
     edges = read_csv(out / "edges.csv")
-    assert edges.shape[1] == 7 and len(edges) > 10 * len(sc.formation.edges)
+    assert edges.shape[1] == 8 and len(edges) > 10 * len(sc.formation.edges)  # the last column: segment
     cmds = read_csv(out / "commands.csv")
     assert cmds.shape[1] == 9
     assert (out / "scenario.yaml").read_text() == Path(sc.path).read_text()
