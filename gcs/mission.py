@@ -902,7 +902,12 @@ class Mission:
         now = self.mission_time() or 0.0
         # the segment flown ends where the supervisor held for the loss: the hold, the isolation and the re-plan
         # belong to no formation (the lost vehicle's edges are dropped, the new bounds not yet started)
-        self.segments[-1]["t_end_s"] = min(self._loss_t if self._loss_t is not None else now, now)
+        # (a silent one's: at its last position; after it the estimate of its edges is an extrapolation)
+        end = min(self._loss_t if self._loss_t is not None else now, now)
+        ages = self.position_ages()  # vehicle seconds behind the fleet's newest position (clocks differ)
+        last = [now - ages[k] for k in lost if lost[k].startswith("silent") and math.isfinite(ages[k])]
+        end = max(min([end, *last]), float(self.segments[-1]["t0_s"]))
+        self.segments[-1]["t_end_s"] = end
         self.segments.append(segment_record(len(self.segments), now, vertices, plan.spec.edges, plan.spec.d_star, sc,
                                             str(plan.outcome), sorted(set(self.segments[-1]["lost"]) | set(lost)),
                                             f"lost {sorted(vs[k].sysid for k in lost)}: {plan.leader_rule}",
