@@ -14,6 +14,7 @@ import argparse
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,8 @@ from rundir import (
     write_trajectory_csv,
 )
 from scenario import ConfigError, Scenario, load_scenario
-from scenario.adapt import controller_from_scenario, edge_arrays, human_velocity_at
+from scenario.adapt import edge_arrays, human_velocity_at
+from sim.impair import Impairment, ImpairmentSpec
 
 DESCRIPTION = """\
 The closed loop in one process, without a network: the formation law flies either single
@@ -99,17 +101,22 @@ class KinematicFleet:
 
 class QuadrotorFleet:
     """The simulator's quadrotor model: take off from the floor, climb to the initial hover positions
-    in position hold, then fly world-frame velocity setpoints at a constant heading (north)."""
+    in position hold, then fly world-frame velocity setpoints at a constant heading (north).
+
+    ``wind`` and ``seed``: the simulator's wind model (mean + seeded gusts, :mod:`sim.wind`)."""
 
     def __init__(self, start_enu: np.ndarray, floor_z_m: float, physics_hz: float = 1000.0,
-                 settle_tolerance_m: float = 0.05, max_takeoff_s: float = 60.0) -> None:
+                 settle_tolerance_m: float = 0.05, max_takeoff_s: float = 60.0, wind: Any = None,
+                 seed: int = 0) -> None:
         from mavio.geo import enu_to_ned, ned_to_enu
         from sim.fleet import Fleet, Mode
         from sim.params import load_vehicle_params
 
         self._to_ned, self._to_enu = enu_to_ned, ned_to_enu
+        self.Mode = Mode
         hover_ned = enu_to_ned(start_enu)
-        self.fleet = Fleet(load_vehicle_params(None), hover_ned, physics_hz=physics_hz, ground_down_m=-floor_z_m)
+        self.fleet = Fleet(load_vehicle_params(None), hover_ned, physics_hz=physics_hz, ground_down_m=-floor_z_m,
+                           wind=wind, seed=seed)
         for i in range(self.fleet.n):
             self.fleet.set_target(i, pos_ned=hover_ned[i], vel_ned=np.zeros(3), yaw_rad=0.0)
             self.fleet.set_mode(i, Mode.POSITION)
@@ -128,26 +135,142 @@ class QuadrotorFleet:
             self.fleet.set_mode(i, Mode.VELOCITY)
 
     def positions(self) -> np.ndarray:
-        return self._to_enu(self.fleet.pos_ned)
+        p = self.fleet.pos_ned[:, _SWAP_XY]  # NED -> ENU (mavio.geo.ned_to_enu, without its extra copies)
+        p[:, 2] *= -1.0
+        return p
 
     def apply(self, v_enu: np.ndarray, dt: float) -> None:
-        v_ned = self._to_ned(v_enu)
-        for i in range(self.fleet.n):
-            self.fleet.set_target(i, vel_ned=v_ned[i], yaw_rad=0.0)
+        v_ned = v_enu[:, _SWAP_XY]
+        v_ned[:, 2] *= -1.0
+        self.fleet.set_velocity_targets(v_ned)
         self.fleet.advance(dt)
 
 
-def run_simulation(scenario: Scenario, out_dir: Path, model: str = "kinematic", plots: bool = True,
-                   progress: bool = True) -> SimulationResult:
-    ctrl = controller_from_scenario(scenario)
+_SWAP_XY = [1, 0, 2]
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """What the world does to an in-process run beyond its scenario, all seeded by the run's seed.
+
+    - ``wind_enu_m_s``: constant mean wind, mission ENU; ``gust_std_m_s``: gust standard deviation per axis
+      (:class:`sim.wind.WindModel`, one air mass for the fleet); quadrotor model only;
+    - ``link``: every vehicle's telemetry (to the law) and setpoint (to the vehicle) link, each direction
+      its own seeded :class:`sim.impair.Impairment`, one packet per control step;
+    - ``position_noise_m``: white noise (1-sigma per axis) on the positions the law sees.
+    """
+
+    wind_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_m_s: float = 0.0
+    link: ImpairmentSpec = field(default_factory=ImpairmentSpec)
+    position_noise_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.wind_enu_m_s) != 3 or not all(np.isfinite(self.wind_enu_m_s)):
+            raise ValueError(f"wind_enu_m_s must be 3 finite numbers, got {self.wind_enu_m_s!r}")
+        for name in ("gust_std_m_s", "position_noise_m"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+
+    @property
+    def windy(self) -> bool:
+        return any(self.wind_enu_m_s) or self.gust_std_m_s > 0
+
+
+class Outcome:
+    """How a run ended (``summary["outcome"]``)."""
+
+    COMPLETE = "complete"  # every waypoint reached, no abort, no contact
+    INCOMPLETE = "incomplete"  # out of time, no abort, no contact
+    ABORTED_SAFELY = "aborted_safely"  # the reaction to a lost vehicle or a breach landed the fleet, no contact
+    CONTACT = "contact"  # a vehicle touched another, an obstacle, or hit the ground hard
+
+
+# The in-process model of the ground station's default reaction to a lost or faulty vehicle (gcs.mission:
+# ``land_all``): every other vehicle holds for HOLD_BEFORE_LAND_S (gcs.mission.MissionOptions.hold_before_land_s),
+# then all that can still be commanded land at LAND_SPEED_M_S. A silent vehicle cannot be commanded: its own
+# setpoint timeout (safety.setpoint_timeout_s) makes it brake and hover.
+HOLD_BEFORE_LAND_S = 3.0
+LAND_SPEED_M_S = 0.5
+LAND_TIMEOUT_S = 60.0  # after an abort the run goes on at most this long for the landing
+
+
+class LandAll:
+    """Reaction to a vehicle loss: hold everyone, then land everyone reachable (the default
+    ``safety.on_vehicle_loss``). The seam for other reactions: an object with ``start(t, lost, why)``,
+    ``commands(t, v_law) -> (n, 3) | None`` (None: hold in place) and ``done(landed) -> bool``."""
+
+    name = "land_all"
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.t0: float | None = None
+        self.lost: set[int] = set()
+        self.reason = ""
+
+    def start(self, t: float, lost: set[int], reason: str) -> None:
+        if self.t0 is None:
+            self.t0, self.reason = t, reason
+        self.lost |= lost
+
+    @property
+    def active(self) -> bool:
+        return self.t0 is not None
+
+    def commands(self, t: float) -> np.ndarray | None:
+        assert self.t0 is not None
+        if t < self.t0 + HOLD_BEFORE_LAND_S:
+            return None
+        v = np.zeros((self.n, 3))
+        v[:, 2] = -LAND_SPEED_M_S
+        return v
+
+    def done(self, landed: np.ndarray) -> bool:
+        reachable = [i for i in range(self.n) if i not in self.lost]
+        return bool(np.all(landed[reachable]))
+
+
+REACTIONS = {"land_all": LandAll}
+
+
+def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinematic", plots: bool = True,
+                   progress: bool = True, *, seed: int = 0, disturbances: Disturbances | None = None,
+                   write: bool = True, scenario_text: str | None = None, reaction: str = "land_all",
+                   ) -> SimulationResult:
+    """Fly ``scenario`` in process. ``write=False`` (a sweep): nothing is written, ``out_dir`` may be None;
+    the summary and the in-memory log are returned. ``scenario_text``: the YAML to save as scenario.yaml
+    (default: a copy of ``scenario.path``). The same scenario, seed and disturbances give the same run,
+    bit for bit.
+
+    Scripted faults (``scenario.faults``, times counted from engagement here): ``silent`` (the vehicle's
+    links die), ``motor`` (rotor thrust factor), ``mode`` (the vehicle stops following and holds),
+    ``gust`` (extra wind). A lost or faulty vehicle, or a bound ratio at ``safety.land_bound_ratio``,
+    starts ``reaction`` (``land_all``: :class:`LandAll`)."""
+    from control.fastlaw import fast_controller
+    from scenario.adapt import control_spec
+
+    dist_ = disturbances or Disturbances()
+    ctrl = fast_controller(control_spec(scenario))
     start = scenario.start_positions() if scenario.formation.offsets_m is not None else _realized_start(scenario)
     problems = ctrl.check_initial(start)
     if problems:
         raise ValueError("initial configuration outside the PPC bounds at t = 0: " + "; ".join(problems))
+    if reaction not in REACTIONS:
+        raise ValueError(f"unknown reaction {reaction!r}; known: {', '.join(REACTIONS)}")
+    faults = tuple(scenario.faults)
+    n = scenario.n_vehicles
     if model == "kinematic":
+        if dist_.windy or any(f.kind in ("motor", "gust") for f in faults):
+            raise ValueError("wind, gusts and motor faults need the quadrotor model (--model quadrotor)")
         fleet: KinematicFleet | QuadrotorFleet = KinematicFleet(start)
     else:
-        fleet = QuadrotorFleet(start, scenario.workspace.floor_z_m)
+        from sim.wind import WindModel
+
+        w = dist_.wind_enu_m_s
+        wind = WindModel(mean_ned_m_s=(w[1], w[0], -w[2]), gust_std_m_s=dist_.gust_std_m_s)
+        fleet = QuadrotorFleet(start, scenario.workspace.floor_z_m, wind=wind, seed=seed)
+    quad = fleet if isinstance(fleet, QuadrotorFleet) else None
 
     dt = 1.0 / scenario.simulation.rate_hz
     log_every = max(1, round(scenario.simulation.rate_hz / scenario.simulation.log_rate_hz))
@@ -155,20 +278,86 @@ def run_simulation(scenario: Scenario, out_dir: Path, model: str = "kinematic", 
     ctrl.engage(0.0)
     t = 0.0
     done_at: float | None = None
-    steps = int(np.ceil(scenario.simulation.max_duration_s / dt))
-    bar = _progress(scenario.simulation.max_duration_s, f"simulate {scenario.name}", progress)
+    limit_s = scenario.simulation.max_duration_s
+    bar = _progress(limit_s, f"simulate {scenario.name}", progress)
     human_s = 0.0
-    for k in range(steps + 1):
-        p = fleet.positions()
+    sf = scenario.safety
+    # -- what only a disturbed or faulty run needs (None / empty on the plain path) -------------------
+    links = _Links(n, dist_.link, seed) if dist_.link.active else None
+    noise_rng = np.random.default_rng([seed, 7]) if dist_.position_noise_m > 0 else None
+    silent_until = np.full(n, -np.inf)  # a silent fault's end (inf: for good)
+    held = np.zeros(n, dtype=bool)  # braked and hovering on their own (mode fault, setpoint timeout)
+    last_seen_t = np.zeros(n)  # when the law last got each vehicle's position
+    last_setpoint_t = np.zeros(n)
+    react = REACTIONS[reaction](n)
+    pending = list(faults)
+    fault_log: list[dict] = []
+    gusts: list[tuple[float, int | None]] = []  # (end time, vehicle) of scripted gusts in force
+    supervise = bool(faults) or links is not None
+    sup_every = max(1, round(scenario.simulation.rate_hz / scenario.gcs.rate_hz))
+    tracking_bad = np.zeros(n)  # seconds each vehicle has been off its command
+    contacts: set[tuple[int, str]] = set()
+    contact_events = 0
+    impacts = 0
+    obstacles_ned = _obstacles_ned(scenario) if quad else None
+    radii = np.array([o.radius_m for o in scenario.workspace.obstacles], dtype=float)
+    seen = fleet.positions().copy()
+    v_cmd = np.zeros((n, 3))
+    abort_t: float | None = None
+    hard_impact = _hard_impact_m_s()
+    k = 0
+    while True:
+        truth = fleet.positions()
+        # -- scripted faults due now -------------------------------------------------------------
+        while pending and pending[0].t_s <= t + 1e-9:
+            f = pending.pop(0)
+            fault_log.append({"t_s": t, "kind": f.kind, "vehicle": f.vehicle})
+            if f.kind == "silent":
+                silent_until[f.vehicle] = np.inf if f.duration_s is None else t + f.duration_s
+            elif f.kind == "motor":
+                assert quad is not None and f.vehicle is not None
+                health = quad.fleet.motor_health[f.vehicle]
+                health[f.motor] = f.thrust_factor
+                quad.fleet.set_motor_health(f.vehicle, health)
+            elif f.kind == "mode":  # a pilot took over: the vehicle holds and the ground station sees it at once
+                held[f.vehicle] = True
+                if quad is not None:
+                    quad.fleet.hold(f.vehicle)
+                react.start(t, {f.vehicle}, f"vehicle {f.vehicle} switched to {f.mode}")
+            elif f.kind == "gust":
+                assert quad is not None and f.velocity_m_s is not None
+                g = f.velocity_m_s
+                for i in range(n) if f.vehicle is None else (f.vehicle,):
+                    quad.fleet.set_wind_offset(i, (g[1], g[0], -g[2]))
+                gusts.append((t + (f.duration_s or 0.0), f.vehicle))
+        if gusts and quad is not None:
+            for end, veh in [gz for gz in gusts if gz[0] <= t]:
+                for i in range(n) if veh is None else (veh,):
+                    quad.fleet.set_wind_offset(i, (0.0, 0.0, 0.0))
+                gusts.remove((end, veh))
+        silent = silent_until > t
+        # -- what the law sees -------------------------------------------------------------------
+        if links is None and not silent.any():
+            seen = truth if noise_rng is None else truth + noise_rng.normal(0.0, dist_.position_noise_m, (n, 3))
+            last_seen_t[:] = t
+        else:
+            sample = truth if noise_rng is None else truth + noise_rng.normal(0.0, dist_.position_noise_m, (n, 3))
+            got = links.telemetry(t, sample, silent) if links is not None else {
+                i: sample[i] for i in range(n) if not silent[i]}
+            seen = seen.copy()
+            for i, row in got.items():
+                seen[i] = row
+                last_seen_t[i] = t
         u = human_velocity_at(scenario, t)
-        out = ctrl.step(t, p, u, dt)
-        log.step_ratio_max = max(log.step_ratio_max, out.max_bound_ratio)
-        log.violations += out.violations
+        out = ctrl.step(t, seen, u, dt)
+        if not react.active:
+            log.step_ratio_max = max(log.step_ratio_max, out.max_bound_ratio)
+            log.violations += out.violations
         if np.any(u):
             human_s += dt
         if k % log_every == 0:
             log.t.append(t)
-            log.positions.append(p.copy())
+            log.positions.append(truth.copy())
             log.commands.append(out.velocity_enu.copy())
             log.human_u.append(u.copy())
             log.human_r.append(out.human_weight)
@@ -177,33 +366,168 @@ def run_simulation(scenario: Scenario, out_dir: Path, model: str = "kinematic", 
             log.rho_low.append(out.rho_low_m)
             log.rho_up.append(out.rho_up_m)
             if bar:
-                bar.update(t, waypoint=min(out.waypoint_index + 1, len(scenario.navigation.waypoints_m)),
+                bar.update(min(t, limit_s), waypoint=min(out.waypoint_index + 1, len(scenario.navigation.waypoints_m)),
                            ratio=f"{out.max_bound_ratio:.2f}")
-        if out.mission_complete and done_at is None:
+        # -- the supervisor: lost, faulty and breaching vehicles (at the ground station's rate) ----
+        if quad is not None:
+            now = set(quad.fleet.contacts(obstacles_ned, radii))
+            contact_events += len(now - contacts)
+            contacts = now
+        if supervise and k % sup_every == 0 and not react.active:
+            lost = {i for i in range(n) if t - last_seen_t[i] > sf.stale_telemetry_s}
+            if quad is not None:
+                tilt = np.degrees(np.abs(quad.fleet.euler_rad[:, :2])).max(axis=1)
+                lost |= {i for i in range(n) if tilt[i] > sf.max_tilt_deg}
+                err = quad.fleet.vel_ned[:, _SWAP_XY] * [1.0, 1.0, -1.0] - v_cmd
+                off = (np.hypot(err[:, 0], err[:, 1]) > sf.tracking_error_xy_m_s) | (
+                    np.abs(err[:, 2]) > sf.tracking_error_z_m_s)
+                tracking_bad = np.where(off & ~held, tracking_bad + sup_every * dt, 0.0)
+                lost |= {i for i in range(n) if tracking_bad[i] > sf.tracking_time_s}
+            if lost:
+                react.start(t, lost, "vehicle(s) " + ", ".join(map(str, sorted(lost))) + " lost or faulty")
+        if not react.active and out.max_bound_ratio >= sf.land_bound_ratio:
+            react.start(t, set(), f"bound ratio {out.max_bound_ratio:.2f} >= land_bound_ratio {sf.land_bound_ratio}")
+        if react.active and abort_t is None:
+            abort_t = t
+            limit_s = max(limit_s, t + LAND_TIMEOUT_S)
+        if out.mission_complete and done_at is None and not react.active:
             done_at = t
         if done_at is not None and t >= done_at + scenario.navigation.hold_after_last_s:
             break
-        fleet.apply(out.velocity_enu, dt)
-        t = (k + 1) * dt  # no drift from summing dt
+        if react.active and quad is not None and react.done(quad.fleet.landed):
+            break
+        if t >= limit_s:
+            break
+        # -- commands to the vehicles ----------------------------------------------------------
+        if react.active:
+            v_cmd = _reaction_commands(react, t, quad, fleet, held, silent, n)
+        else:
+            v_cmd = out.velocity_enu
+        if quad is not None and (links is not None or silent.any() or held.any() or react.active):
+            delivered = links.setpoints(t, v_cmd, silent) if links is not None else {
+                i: v_cmd[i] for i in range(n) if not silent[i]}
+            for i, row in delivered.items():
+                if not held[i] and not (react.active and react.commands(t) is None):
+                    quad.fleet.set_target(i, vel_ned=(row[1], row[0], -row[2]))
+                last_setpoint_t[i] = t
+            for i in range(n):  # the vehicle's own setpoint timeout: brake and hover
+                if not held[i] and t - last_setpoint_t[i] > sf.setpoint_timeout_s:
+                    held[i] = True
+                    quad.fleet.hold(i)
+            quad.fleet.advance(dt)
+        else:
+            fleet.apply(v_cmd, dt)
+        if quad is not None and k % log_every == 0:  # the touchdown speed is kept until the next contact
+            impacts = max(impacts, int(np.sum(quad.fleet.touchdown_speed_m_s > hard_impact)))
+        k += 1
+        t = k * dt  # no drift from summing dt
     if bar:
         bar.close()
 
-    out_dir.mkdir(parents=True, exist_ok=True)
     traj = Trajectory(np.array(log.t), np.array(log.positions))
-    summary = summarize(traj, scenario, t_engage_s=0.0, source="truth", human_input_s=human_s)
+    summary = summarize(traj, scenario, t_engage_s=0.0, t_end_s=abort_t, source="truth", human_input_s=human_s)
+    if abort_t is not None:  # the formation was dissolved on purpose after the abort: judged up to it
+        summary["mission_complete"] = False
     # the logged samples can miss a peak between them: report the worst over every control step
     summary["max_bound_ratio"] = max(summary["max_bound_ratio"], log.step_ratio_max)
     summary["bound_violations"] = log.violations
     summary["model"] = model
     summary["control_rate_hz"] = scenario.simulation.rate_hz
-    _write_csvs(out_dir, scenario, log)
-    write_summary(out_dir / SUMMARY_JSON, summary)
-    shutil.copyfile(scenario.path, out_dir / SCENARIO_YAML)
-    if plots:
-        from formation.report import write_plots
+    summary["seed"] = int(seed)
+    summary["contacts"] = contact_events
+    summary["ground_impacts"] = impacts
+    summary["abort_t_s"] = abort_t
+    summary["abort_reason"] = react.reason
+    summary["reaction"] = react.name
+    summary["faults"] = fault_log
+    if contact_events or impacts:
+        summary["outcome"] = Outcome.CONTACT
+    elif abort_t is not None:
+        summary["outcome"] = Outcome.ABORTED_SAFELY
+    else:
+        summary["outcome"] = Outcome.COMPLETE if summary["mission_complete"] else Outcome.INCOMPLETE
+    if links is not None:
+        summary["link_counters"] = links.counters()
+    if write:
+        if out_dir is None:
+            raise ValueError("write=True needs an out_dir")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_csvs(out_dir, scenario, log)
+        write_summary(out_dir / SUMMARY_JSON, summary)
+        if scenario_text is not None:
+            (out_dir / SCENARIO_YAML).write_text(scenario_text)
+        else:
+            shutil.copyfile(scenario.path, out_dir / SCENARIO_YAML)
+        if plots:
+            from formation.report import write_plots
 
-        write_plots(out_dir)
-    return SimulationResult(summary, out_dir, log)
+            write_plots(out_dir)
+    return SimulationResult(summary, out_dir if out_dir is not None else Path(), log)
+
+
+def _reaction_commands(react: LandAll, t: float, quad: QuadrotorFleet | None, fleet: Any, held: np.ndarray,
+                       silent: np.ndarray, n: int) -> np.ndarray:
+    """The reaction's commands (ENU); a hold is velocity zero (the vehicles brake where they are)."""
+    v = react.commands(t)
+    if v is None:
+        if quad is not None:
+            for i in range(n):
+                if not silent[i] and not held[i]:
+                    held[i] = True
+                    quad.fleet.hold(i)
+        return np.zeros((n, 3))
+    if quad is not None:  # landing: every reachable vehicle descends in velocity mode
+        for i in range(n):
+            if held[i] and not silent[i]:
+                held[i] = False
+                quad.fleet.set_mode(i, quad.Mode.VELOCITY)
+    return v
+
+
+def _hard_impact_m_s() -> float:
+    from sim.autopilot.land_detector import HARD_IMPACT_M_S
+
+    return HARD_IMPACT_M_S
+
+
+def _obstacles_ned(scenario: Scenario) -> np.ndarray:
+    from mavio.geo import enu_to_ned
+
+    c = np.array([o.center_m for o in scenario.workspace.obstacles], dtype=float).reshape(-1, 3)
+    return enu_to_ned(c)
+
+
+class _Links:
+    """Each vehicle's telemetry and setpoint links as seeded impairments (one packet per control step);
+    a silent vehicle's packets are lost both ways."""
+
+    def __init__(self, n: int, spec: ImpairmentSpec, seed: int) -> None:
+        self.down = [Impairment(spec, seed=[seed, i, 0]) for i in range(n)]
+        self.up = [Impairment(spec, seed=[seed, i, 1]) for i in range(n)]
+
+    @staticmethod
+    def _pass(links: list[Impairment], t: float, rows: np.ndarray, silent: np.ndarray) -> dict[int, np.ndarray]:
+        got: dict[int, np.ndarray] = {}
+        for i, link in enumerate(links):
+            if not silent[i]:
+                link.push(t, rows[i].copy())
+            due = link.pop_due(t)
+            if due:
+                got[i] = due[-1]  # the newest delivered packet is what counts
+        return got
+
+    def telemetry(self, t: float, positions: np.ndarray, silent: np.ndarray) -> dict[int, np.ndarray]:
+        return self._pass(self.down, t, positions, silent)
+
+    def setpoints(self, t: float, v: np.ndarray, silent: np.ndarray) -> dict[int, np.ndarray]:
+        return self._pass(self.up, t, v, silent)
+
+    def counters(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for link in self.down + self.up:
+            for key, val in link.counters.items():
+                out[key] = out.get(key, 0) + int(val)
+        return out
 
 
 def _realized_start(scenario: Scenario) -> np.ndarray:
