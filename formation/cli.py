@@ -42,6 +42,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim.cli", "run simulated MAVLink quadrotors (ArduPilot or PX4) on the real SITLs' ports"),
     "gcs": ("gcs.cli", "fly the formation over MAVLink (the ground station)"),
     "netem": ("sim.netem", "UDP relay that impairs a link (loss, outages, delay, jitter, duplicates, reordering)"),
+    "sweep": ("formation.sweep.cli", "seeded Monte Carlo campaigns of a scenario on Dask (grid x seeds)"),
     "report": ("formation.report", "draw the plots of a run directory"),
     "demo": ("formation.demo", "fly the paper's mission with simulated vehicles, the ground station and the joystick"),
     "bench": ("formation.bench", "benchmarks against the tools users would pick instead ('bench faults': fault runs)"),

@@ -320,9 +320,10 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 health[f.motor] = f.thrust_factor
                 quad.fleet.set_motor_health(f.vehicle, health)
             elif f.kind == "mode":  # a pilot took over: the vehicle holds and the ground station sees it at once
-                held[f.vehicle] = True
+                assert f.vehicle is not None  # Fault checks it for every kind but gust
                 if quad is not None:
                     quad.fleet.hold(f.vehicle)
+                held[f.vehicle] = True
                 react.start(t, {f.vehicle}, f"vehicle {f.vehicle} switched to {f.mode}")
             elif f.kind == "gust":
                 assert quad is not None and f.velocity_m_s is not None
@@ -342,12 +343,9 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             last_seen_t[:] = t
         else:
             sample = truth if noise_rng is None else truth + noise_rng.normal(0.0, dist_.position_noise_m, (n, 3))
-            got = links.telemetry(t, sample, silent) if links is not None else {
-                i: sample[i] for i in range(n) if not silent[i]}
-            seen = seen.copy()
-            for i, row in got.items():
-                seen[i] = row
-                last_seen_t[i] = t
+            got, rows = links.telemetry(t, sample, silent) if links is not None else (~silent, sample)
+            seen = np.where(got[:, None], rows, seen)
+            last_seen_t[got] = t
         u = human_velocity_at(scenario, t)
         out = ctrl.step(t, seen, u, dt)
         if not react.active:
@@ -369,7 +367,7 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 bar.update(min(t, limit_s), waypoint=min(out.waypoint_index + 1, len(scenario.navigation.waypoints_m)),
                            ratio=f"{out.max_bound_ratio:.2f}")
         # -- the supervisor: lost, faulty and breaching vehicles (at the ground station's rate) ----
-        if quad is not None:
+        if quad is not None and obstacles_ned is not None:
             now = set(quad.fleet.contacts(obstacles_ned, radii))
             contact_events += len(now - contacts)
             contacts = now
@@ -404,12 +402,15 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
         else:
             v_cmd = out.velocity_enu
         if quad is not None and (links is not None or silent.any() or held.any() or react.active):
-            delivered = links.setpoints(t, v_cmd, silent) if links is not None else {
-                i: v_cmd[i] for i in range(n) if not silent[i]}
-            for i, row in delivered.items():
-                if not held[i] and not (react.active and react.commands(t) is None):
-                    quad.fleet.set_target(i, vel_ned=(row[1], row[0], -row[2]))
-                last_setpoint_t[i] = t
+            got, rows = links.setpoints(t, v_cmd, silent) if links is not None else (~silent, v_cmd)
+            follow = got & ~held
+            if react.active and react.commands(t) is None:
+                follow[:] = False
+            if follow.any():
+                v_ned = rows[:, _SWAP_XY]
+                v_ned[:, 2] *= -1.0
+                quad.fleet.set_velocity_targets(v_ned, mask=follow)
+            last_setpoint_t[got] = t
             for i in range(n):  # the vehicle's own setpoint timeout: brake and hover
                 if not held[i] and t - last_setpoint_t[i] > sf.setpoint_timeout_s:
                     held[i] = True
@@ -498,31 +499,52 @@ def _obstacles_ned(scenario: Scenario) -> np.ndarray:
 
 
 class _Links:
-    """Each vehicle's telemetry and setpoint links as seeded impairments (one packet per control step);
-    a silent vehicle's packets are lost both ways."""
+    """Each vehicle's telemetry and setpoint links, one packet per control step each way; a silent
+    vehicle's packets are lost both ways. Loss alone is drawn for all vehicles in one call (independent
+    drops, the model of :class:`sim.impair.Impairment` without its per-packet Python); any delay, jitter,
+    outage, duplication or reordering flies one seeded Impairment per vehicle and direction."""
 
     def __init__(self, n: int, spec: ImpairmentSpec, seed: int) -> None:
+        self.n = n
+        self.loss = spec.loss
+        self.loss_only = not any((spec.burst_loss_mean_s, spec.delay_ms, spec.jitter_ms, spec.duplicate,
+                                  spec.reorder))
+        self.rng = np.random.default_rng([seed, 11])
         self.down = [Impairment(spec, seed=[seed, i, 0]) for i in range(n)]
         self.up = [Impairment(spec, seed=[seed, i, 1]) for i in range(n)]
+        self._counts = {"packets": 0, "dropped": 0, "delivered": 0}
+        self._last = {0: np.zeros((n, 3)), 1: np.zeros((n, 3))}
 
-    @staticmethod
-    def _pass(links: list[Impairment], t: float, rows: np.ndarray, silent: np.ndarray) -> dict[int, np.ndarray]:
-        got: dict[int, np.ndarray] = {}
+    def _pass(self, way: int, t: float, rows: np.ndarray, silent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(delivered now (n,) bool, the newest delivered row per vehicle (n, 3))."""
+        if self.loss_only:
+            got = (self.rng.random(self.n) >= self.loss) & ~silent
+            c = self._counts
+            c["packets"] += int((~silent).sum())
+            c["delivered"] += int(got.sum())
+            c["dropped"] = c["packets"] - c["delivered"]
+            return got, rows
+        links = self.down if way == 0 else self.up
+        got = np.zeros(self.n, dtype=bool)
+        out = self._last[way]
         for i, link in enumerate(links):
             if not silent[i]:
                 link.push(t, rows[i].copy())
             due = link.pop_due(t)
             if due:
-                got[i] = due[-1]  # the newest delivered packet is what counts
-        return got
+                got[i] = True
+                out[i] = due[-1]  # the newest delivered packet is what counts
+        return got, out.copy()
 
-    def telemetry(self, t: float, positions: np.ndarray, silent: np.ndarray) -> dict[int, np.ndarray]:
-        return self._pass(self.down, t, positions, silent)
+    def telemetry(self, t: float, positions: np.ndarray, silent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self._pass(0, t, positions, silent)
 
-    def setpoints(self, t: float, v: np.ndarray, silent: np.ndarray) -> dict[int, np.ndarray]:
-        return self._pass(self.up, t, v, silent)
+    def setpoints(self, t: float, v: np.ndarray, silent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self._pass(1, t, v, silent)
 
     def counters(self) -> dict[str, int]:
+        if self.loss_only:
+            return dict(self._counts)
         out: dict[str, int] = {}
         for link in self.down + self.up:
             for key, val in link.counters.items():

@@ -368,13 +368,20 @@ class Fleet:
         if fresh:
             self._vel_fresh[i] = True
 
-    def set_velocity_targets(self, vel_ned: np.ndarray) -> None:
-        """``vel_ned`` (n, 3), world NED m/s, for every vehicle at once: the same as ``set_target(i,
-        vel_ned=vel_ned[i])`` for each i, with one validation instead of n (the in-process closed loop
-        sets them 100 times a simulated second)."""
+    def set_velocity_targets(self, vel_ned: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """``vel_ned`` (n, 3), world NED m/s, for every vehicle at once (or those where ``mask`` (n,) is
+        true): the same as ``set_target(i, vel_ned=vel_ned[i])`` for each, with one validation instead of
+        n (the in-process closed loop sets them 100 times a simulated second)."""
         v = _vec("vel_ned", vel_ned, (self.n, 3))
-        self._tgt[:, ll.T_VEL:ll.T_VEL + 3] = v
-        self._vel_fresh[:] = True
+        if mask is None:
+            self._tgt[:, ll.T_VEL:ll.T_VEL + 3] = v
+            self._vel_fresh[:] = True
+            return
+        m = np.asarray(mask, dtype=bool)
+        if m.shape != (self.n,):
+            raise ValueError(f"mask must have shape ({self.n},), got {m.shape}")
+        self._tgt[m, ll.T_VEL:ll.T_VEL + 3] = v[m]
+        self._vel_fresh[m] = True
 
     def hold(self, i: int) -> None:
         """POSITION mode: brake to a stop (velocity 0), then hold where stopped, at the current heading."""

@@ -27,7 +27,7 @@ NAMES = [*cli.SUBCOMMANDS, *(" ".join(k) for k in cli.NESTED)]
 #: numeric flags with no physical unit (counts, ids, indices, ports, seeds, ratios, probabilities)
 UNITLESS = {"--count", "--seed", "--speedup", "--runs", "--real-time-runs", "--jobs", "--base-port",
             "--joystick-port", "--sysid", "--target", "--allow-sender", "--impair-vehicle", "--device",
-            "--loss", "--duplicate", "--reorder"}
+            "--loss", "--duplicate", "--reorder", "--seeds", "--workers"}
 UNIT_SUFFIX = re.compile(r"-(s|ms|m|hz|m-s|deg|rad|rad-s|deg-s)\Z")
 
 
@@ -58,7 +58,7 @@ def test_no_flag_name_means_two_things_across_subcommands():
     out = seen["--out"]
     assert list(out) == [("value", "URL", "URL", True)] and out[("value", "URL", "URL", True)] == ["sim"]
     assert list(seen["--run-dir"]) == [("value", "str", "DIR", False)]
-    assert sorted(next(iter(seen["--run-dir"].values()))) == ["bench faults", "demo", "gcs", "sim", "simulate"]
+    assert sorted(next(iter(seen["--run-dir"].values()))) == ["bench faults", "demo", "gcs", "sim", "simulate", "sweep"]
 
 
 def test_every_url_flag_goes_through_the_url_parser():

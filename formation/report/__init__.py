@@ -50,11 +50,13 @@ __all__ = [
 DESCRIPTION = """\
 Draws the plots of a run directory written by formation simulate, gcs --run-dir or demo in the style
 of the paper's figures (paths in 3D, snapshots, edge errors in their bounds, commands, the human's
-input), and with --html an offline report.html showing them all."""
+input), and with --html an offline report.html showing them all. On a sweep directory (formation
+sweep --out DIR) it writes DIR/sweep.html instead."""
 
 EXAMPLES = (
     ("formation report runs/gcs", "the PNG plots, next to the CSV files"),
     ("formation report runs/s1 --html --title 'scenario 1'", "and report.html"),
+    ("formation report runs/kE", "a sweep directory: sweep.html (success rates, distributions, worst runs)"),
 )
 
 EXIT_CODES = (
@@ -66,13 +68,23 @@ EXIT_CODES = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run_dir", metavar="DIR", type=Path,
-                        help=f"run directory with {TRAJECTORY.name} (and {EDGES.name}, {COMMANDS.name}, ...)")
+                        help=f"run directory with {TRAJECTORY.name} (and {EDGES.name}, {COMMANDS.name}, ...), "
+                        "or a sweep directory with sweep.json")
     parser.add_argument("--html", action="store_true", help=f"also write DIR/{REPORT_HTML} showing every plot")
     parser.add_argument("--title", default=None, help="title of the HTML report")
 
 
 def run(args: argparse.Namespace) -> int:
     d: Path = args.run_dir
+    if (d / "sweep.json").is_file():  # a sweep directory (formation sweep): its sweep.html
+        from formation.sweep.report import write_sweep_report
+
+        try:
+            print(write_sweep_report(d))
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"formation report: {d}: not a readable sweep directory: {exc}", file=sys.stderr)
+            return 2
+        return 0
     if not (d / TRAJECTORY.name).is_file():
         what = "does not exist" if not d.exists() else f"has no {TRAJECTORY.name} (not a run directory)"
         print(f"formation report: {d} {what}", file=sys.stderr)
