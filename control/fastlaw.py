@@ -268,7 +268,8 @@ class CompiledFormationController(FormationController):
         t = float(t_s) - self._t0
         n_e = len(self._ei)
         v = np.empty((s.n, 3))
-        dist, err, rl, ru, ratio = (np.empty(n_e) for _ in range(5))
+        block = np.empty((5, n_e))  # one allocation for the five per-edge outputs (fresh every step)
+        dist, err, rl, ru, ratio = block[0], block[1], block[2], block[3], block[4]
         w = s.world
         b = s.bounds
         viol, clr, r, sat, lim = _step(
@@ -277,9 +278,11 @@ class CompiledFormationController(FormationController):
             s.max_speed, s.slow_radius, s.human_band[0], s.human_band[1], s.max_accel, self._ei, self._ej,
             self._d_star, b.d_low, b.d_up, b.rho_inf, b.lam, s.k_e, self._ff, s.vehicle_max_speed, self._max_rel,
             v, dist, err, rl, ru, ratio, self._scratch)
-        self._goal = int(self._goal_arr[0])
-        reached = [None if math.isnan(x) else float(x) for x in self._reached_arr]
-        self._reached = reached
+        goal = int(self._goal_arr[0])
+        if goal != self._goal or len(self._reached) != len(self._wp):  # the list changes only when a goal is reached
+            self._reached = [None if math.isnan(x) else float(x) for x in self._reached_arr]
+        self._goal = goal
+        reached = self._reached
         sc = self._scratch
         return ControlOutput(
             velocity_enu=v, leader_nav_enu=sc[0:3].copy(), human_weight=float(r), human_enu=sc[3:6].copy(),

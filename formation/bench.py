@@ -8,7 +8,9 @@ against a baseline measured in the same invocation (issue 7):
   (``formation.benchmarks.bench_rotorpy``, skipped with a line when ``rotorpy`` is not installed);
 - control law: ``formation.benchmarks.bench_control`` against a dense eq. 18;
 - ground station I/O: ``formation.benchmarks.bench_gcs_io`` against one mavutil connection per vehicle;
-- mission: ``formation.benchmarks.bench_mission`` (``formation simulate`` and ``formation demo``).
+- mission: ``formation.benchmarks.bench_mission`` (``formation simulate`` and ``formation demo``);
+- sweep: ``formation.benchmarks.bench_sweep`` (in-process real-time factor; runs/min with a sequential loop
+  beside a LocalCluster of 1 and 2 workers; the 1000-run sweep with ``--full-sweep``).
 
 Then the issue's targets, each met or not with the figure. ``--quick`` (the CI smoke run) takes
 fewer sizes and repeats and stays under 3 minutes.
@@ -26,13 +28,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-AREAS = ("simulator", "control", "gcs", "mission")
+AREAS = ("simulator", "control", "gcs", "mission", "sweep")
 SIM_MAVLINK_PORT = 31000  # vehicles on 31000.., the telemetry receiver on SIM_MAVLINK_RECV_PORT
 SIM_MAVLINK_RECV_PORT = 31980
 
 
 DESCRIPTION = """\
-One table per area (simulator, control law, ground station I/O, mission), every figure a median over
+One table per area (simulator, control law, ground station I/O, mission, sweep), every figure a median over
 repeats with its spread and a ratio against a baseline measured in the same run (RotorPy, a dense
 eq. 18, one mavutil connection per vehicle), then the targets met or not. `formation bench faults`
 flies short fault scenarios instead (its own --help)."""
@@ -41,6 +43,7 @@ EXAMPLES = (
     ("formation bench --quick", "the CI smoke run, under 3 minutes"),
     ("formation bench --only gcs,control --json-file bench.json", "two areas, every row also as JSON"),
     ("formation bench faults --cases motor,loss10 --runs 2", "fault runs (see formation bench faults --help)"),
+    ("formation bench --only sweep --full-sweep", "sweep figures, with the 1000-run sweep (several minutes)"),
 )
 
 EXIT_CODES = (
@@ -53,6 +56,8 @@ EXIT_CODES = (
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="fewer sizes and repeats (smoke run, < 3 minutes)")
     p.add_argument("--json-file", metavar="FILE", default=None, help="write every row to FILE as JSON")
+    p.add_argument("--full-sweep", action="store_true",
+                   help="sweep area: also the 1000-run sweep (10 k_e x 100 seeds, several minutes; not in --quick)")
     p.add_argument("--only", metavar="AREAS", default=None,
                    help=f"comma-separated subset of {','.join(AREAS)} (default: all)")
 
@@ -177,6 +182,14 @@ def mission(quick: bool) -> list[dict]:
     return rows
 
 
+# -- sweep ------------------------------------------------------------------------------------
+def sweep(quick: bool, full: bool = False) -> list[dict]:
+    mod = _bench("bench_sweep")
+    rows = mod.run(quick, full)
+    mod.print_table(rows)
+    return rows
+
+
 # -- targets ----------------------------------------------------------------------------------
 def targets(rows: list[dict]) -> list[dict]:
     """The issue's targets, each with the figure it is judged on (met: True / False / None = no data)."""
@@ -215,6 +228,14 @@ def targets(rows: list[dict]) -> list[dict]:
         r = gm[0]
         add("ground station: >= 5x the mavutil message rate without loss (200 vehicles)", r["ratio_rate"] >= 5,
             f"{r['max_rate_no_loss']:.0f} msg/s, {r['ratio_rate']:.1f}x")
+    rt = find(area="sweep", kind="realtime")
+    if rt:
+        add("sweep: in-process scenario 1 without plots >= 100x real time", rt[0]["write_rtf"] >= 100,
+            f"{rt[0]['write_rtf']:.0f}x (nothing written: {rt[0]['nowrite_rtf']:.0f}x)")
+    full = [r for r in find(area="sweep", kind="full") if "wall_s" in r]
+    if full:
+        add("sweep: 1000 runs of scenario 1 in < 10 minutes (local cluster)", full[0]["wall_s"] < 600,
+            f"{full[0]['wall_s']:.0f} s on {full[0]['workers']} workers")
     demo = find(area="mission", kind="demo")
     if demo and "best_speedup" in demo[0]:
         r = demo[0]
@@ -250,7 +271,8 @@ def run(args: argparse.Namespace) -> int:
     if bad:
         print(f"formation bench: unknown area(s) {bad}; choose from {', '.join(AREAS)}", file=sys.stderr)
         return 2
-    fns = {"simulator": simulator, "control": control, "gcs": gcs, "mission": mission}
+    fns = {"simulator": simulator, "control": control, "gcs": gcs, "mission": mission,
+           "sweep": lambda quick: sweep(quick, args.full_sweep)}
     rows: list[dict] = []
     wall: dict[str, float] = {}
     t_all = time.perf_counter()

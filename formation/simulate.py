@@ -305,6 +305,10 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     v_cmd = np.zeros((n, 3))
     abort_t: float | None = None
     hard_impact = _hard_impact_m_s()
+    human_profile = bool(scenario.human.profile)
+    no_human = np.zeros(3)
+    silent = np.zeros(n, dtype=bool)
+    any_silent = False
     k = 0
     while True:
         truth = fleet.positions()
@@ -336,9 +340,11 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 for i in range(n) if veh is None else (veh,):
                     quad.fleet.set_wind_offset(i, (0.0, 0.0, 0.0))
                 gusts.remove((end, veh))
-        silent = silent_until > t
+        if faults:
+            silent = silent_until > t
+            any_silent = bool(silent.any())
         # -- what the law sees -------------------------------------------------------------------
-        if links is None and not silent.any():
+        if links is None and not any_silent:
             seen = truth if noise_rng is None else truth + noise_rng.normal(0.0, dist_.position_noise_m, (n, 3))
             last_seen_t[:] = t
         else:
@@ -346,12 +352,14 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             got, rows = links.telemetry(t, sample, silent) if links is not None else (~silent, sample)
             seen = np.where(got[:, None], rows, seen)
             last_seen_t[got] = t
-        u = human_velocity_at(scenario, t)
+        u = human_velocity_at(scenario, t) if human_profile else no_human
         out = ctrl.step(t, seen, u, dt)
+        ratio = out.max_bound_ratio
         if not react.active:
-            log.step_ratio_max = max(log.step_ratio_max, out.max_bound_ratio)
+            if ratio > log.step_ratio_max:
+                log.step_ratio_max = ratio
             log.violations += out.violations
-        if np.any(u):
+        if human_profile and np.any(u):
             human_s += dt
         if k % log_every == 0:
             log.t.append(t)
@@ -365,12 +373,14 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             log.rho_up.append(out.rho_up_m)
             if bar:
                 bar.update(min(t, limit_s), waypoint=min(out.waypoint_index + 1, len(scenario.navigation.waypoints_m)),
-                           ratio=f"{out.max_bound_ratio:.2f}")
+                           ratio=f"{ratio:.2f}")
         # -- the supervisor: lost, faulty and breaching vehicles (at the ground station's rate) ----
         if quad is not None and obstacles_ned is not None:
-            now = set(quad.fleet.contacts(obstacles_ned, radii))
-            contact_events += len(now - contacts)
-            contacts = now
+            now = quad.fleet.contacts(obstacles_ned, radii)
+            if now or contacts:
+                now_set = set(now)
+                contact_events += len(now_set - contacts)
+                contacts = now_set
         if supervise and k % sup_every == 0 and not react.active:
             lost = {i for i in range(n) if t - last_seen_t[i] > sf.stale_telemetry_s}
             if quad is not None:
@@ -383,8 +393,8 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 lost |= {i for i in range(n) if tracking_bad[i] > sf.tracking_time_s}
             if lost:
                 react.start(t, lost, "vehicle(s) " + ", ".join(map(str, sorted(lost))) + " lost or faulty")
-        if not react.active and out.max_bound_ratio >= sf.land_bound_ratio:
-            react.start(t, set(), f"bound ratio {out.max_bound_ratio:.2f} >= land_bound_ratio {sf.land_bound_ratio}")
+        if ratio >= sf.land_bound_ratio and not react.active:
+            react.start(t, set(), f"bound ratio {ratio:.2f} >= land_bound_ratio {sf.land_bound_ratio}")
         if react.active and abort_t is None:
             abort_t = t
             limit_s = max(limit_s, t + LAND_TIMEOUT_S)
@@ -401,7 +411,7 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             v_cmd = _reaction_commands(react, t, quad, fleet, held, silent, n)
         else:
             v_cmd = out.velocity_enu
-        if quad is not None and (links is not None or silent.any() or held.any() or react.active):
+        if quad is not None and (links is not None or any_silent or react.active or (faults and held.any())):
             got, rows = links.setpoints(t, v_cmd, silent) if links is not None else (~silent, v_cmd)
             follow = got & ~held
             if react.active and react.commands(t) is None:
