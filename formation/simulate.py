@@ -530,8 +530,8 @@ class _Links:
         if self.loss_only:
             got = (self.rng.random(self.n) >= self.loss) & ~silent
             c = self._counts
-            c["packets"] += int((~silent).sum())
-            c["delivered"] += int(got.sum())
+            c["packets"] += self.n - int(np.count_nonzero(silent))
+            c["delivered"] += int(np.count_nonzero(got))
             c["dropped"] = c["packets"] - c["delivered"]
             return got, rows
         links = self.down if way == 0 else self.up

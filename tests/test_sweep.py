@@ -158,3 +158,32 @@ def test_mavlink_sweep_of_two_runs_on_distinct_ports(tmp_path, capsys) -> None:
     assert rows[0]["base_port"] != rows[1]["base_port"]
     assert all(r["outcome"] == "complete" and r["contacts"] == 0 for r in rows)
     assert all(r["min_pair_distance_m"] > 1.6 for r in rows)
+
+
+def _die_on_s0001(plan, run):
+    import os
+
+    if run.run_id.endswith("s0001"):
+        os._exit(3)  # the worker process dies mid-run
+    return engine._task(plan, run)
+
+
+@pytest.mark.slow
+def test_a_worker_crash_is_a_failed_row(tmp_path) -> None:
+    import sys
+
+    import cloudpickle
+    import dask
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the worker processes cannot import this file
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no retry on a new worker
+        c = start_client("local", 1, dashboard=False)
+        try:
+            rows = {r["run_id"]: r for r in run_sweep(make_plan(S1, SHORT, [], 3, "inprocess"), tmp_path, client=c,
+                                                      task=_die_on_s0001)}
+        finally:
+            cluster = c.cluster
+            c.close()
+            cluster.close()
+    assert rows["g000-s0001"]["status"] == "failed" and "KilledWorker" in rows["g000-s0001"]["error"]
+    assert rows["g000-s0000"]["status"] == "ok" and rows["g000-s0002"]["status"] == "ok"

@@ -10,6 +10,7 @@ status ok (failed ones fly again).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 import traceback
@@ -139,17 +140,35 @@ def run_sweep(plan: Plan, out: Path, *, client: Any | None = None, resume: bool 
     return rows
 
 
+RESUBMITS = 1  # a task lost with its worker (a crash, or its result gone before it was fetched) flies again once
+
+
 def _run_dask(client: Any, plan: Plan, todo: Iterable[RunSpec], task: Callable, take: Callable) -> None:
     from distributed import as_completed
 
-    plan_f = client.scatter(plan, broadcast=True)  # the plan once per worker, not once per task
-    runs = list(todo)
-    futures = {client.submit(task, plan_f, r, key=f"run-{r.run_id}-{plan.config_hash}", pure=False): r for r in runs}
-    for fut in as_completed(futures):
-        r = futures[fut]
+    # Each task carries the plan without its run list (a few kB): scattered data would die with a worker and take
+    # every task still waiting for it along, while a task's own arguments let the scheduler re-run it elsewhere.
+    slim = dataclasses.replace(plan, runs=[])
+
+    def submit(r: RunSpec, attempt: int) -> Any:
+        key = f"run-{r.run_id}-{plan.config_hash}" + (f"-again{attempt}" if attempt else "")
+        return client.submit(task, slim, r, key=key, pure=False)
+
+    futures = {}
+    for r in todo:
+        futures[submit(r, 0)] = (r, 0)
+    ac = as_completed(list(futures))
+    for fut in ac:
+        r, attempt = futures.pop(fut)
         try:
             row = fut.result()
-        except Exception as exc:  # the worker died (KilledWorker) or the task could not be run
+        except Exception as exc:  # the worker died (KilledWorker) or the result was lost with it: not the run's
+            if attempt < RESUBMITS:  # own error (a run that raises returns a failed row from _task)
+                again = submit(r, attempt + 1)
+                futures[again] = (r, attempt + 1)
+                ac.add(again)
+                fut.release()
+                continue
             row = failed_row(plan, r, f"{type(exc).__name__}: {exc}"[:2000], float("nan"), "")
         take(row)
         fut.release()

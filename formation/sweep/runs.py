@@ -79,7 +79,7 @@ def fly_inprocess(plan: Plan, run: RunSpec, out_dir: Path | None = None) -> dict
 
 def run_task(plan: Plan, run: RunSpec, ports: Any = None) -> dict[str, Any]:
     """One whole run -> its row. Raises what the run raises (the engine records it as a failed row)."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row = base_row(plan, run)
     if run.mode == "inprocess":
         summary = fly_inprocess(plan, run)
@@ -90,7 +90,10 @@ def run_task(plan: Plan, run: RunSpec, ports: Any = None) -> dict[str, Any]:
         row.update(base_port=summary.get("base_port"), gcs_exit=summary.get("gcs_exit"),
                    exit_reason=summary.get("exit_reason"))
     row.update(summary_row(summary))
-    row.update(status="ok", error="", wall_s=time.perf_counter() - t0, worker=worker_name())
+    # cpu_s: this process's CPU seconds (a worker runs one task at a time); with wall_s it shows how much of the
+    # run was spent waiting for a CPU on a shared machine (in mavlink mode the work is in the child processes)
+    row.update(status="ok", error="", wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0,
+               worker=worker_name())
     return row
 
 
