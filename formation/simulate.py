@@ -187,27 +187,52 @@ class Outcome:
     CONTACT = "contact"  # a vehicle touched another, an obstacle, or hit the ground hard
 
 
-# The in-process model of the ground station's default reaction to a lost or faulty vehicle (gcs.mission:
-# ``land_all``): every other vehicle holds for HOLD_BEFORE_LAND_S (gcs.mission.MissionOptions.hold_before_land_s),
-# then all that can still be commanded land at LAND_SPEED_M_S. A silent vehicle cannot be commanded: its own
-# setpoint timeout (safety.setpoint_timeout_s) makes it brake and hover.
+# The in-process model of the ground station's default reaction to a lost or faulty vehicle (gcs.mission, the
+# ``land_all`` of safety.on_vehicle_loss): a vehicle we no longer hear may still fly its last setpoint until its own
+# setpoint timeout, so the others fly with it (the escort); then everyone reachable holds for HOLD_BEFORE_LAND_S
+# (gcs.mission.MissionOptions.hold_before_land_s), moves at CLEAR_SPEED_M_S to at least safety.land_clearance_m
+# horizontally from where each lost vehicle stopped (predicted: last seen position + its last command until the
+# timeout + braking at vehicles.brake_accel_m_s2), and lands vertically at LAND_SPEED_M_S. A faulty vehicle we
+# still hear (motor, mode) is landed first. A breach without a lost vehicle: hold, then land.
 HOLD_BEFORE_LAND_S = 3.0
+CLEAR_SPEED_M_S = 1.0  # gcs.mission.MissionOptions.hover_speed_m_s
+CLEAR_TIMEOUT_S = 20.0  # land anyway after this long clearing
 LAND_SPEED_M_S = 0.5
-LAND_TIMEOUT_S = 60.0  # after an abort the run goes on at most this long for the landing
+LAND_TIMEOUT_S = 90.0  # after an abort the run goes on at most this long for the landing
+
+
+@dataclass
+class ReactionView:
+    """What the ground station knows when it reacts (the law's view, not the truth)."""
+
+    t: float
+    seen: np.ndarray  # (n, 3) ENU, newest position of each vehicle the law has
+    last_seen_t: np.ndarray  # (n,) when each was last heard
+    last_command: np.ndarray  # (n, 3) ENU, the last command sent to each vehicle
+    last_setpoint_t: np.ndarray  # (n,) when each last received a setpoint
+    heard: np.ndarray  # (n,) bool: telemetry arrives
 
 
 class LandAll:
-    """Reaction to a vehicle loss: hold everyone, then land everyone reachable (the default
-    ``safety.on_vehicle_loss``). The seam for other reactions: an object with ``start(t, lost, why)``,
-    ``commands(t, v_law) -> (n, 3) | None`` (None: hold in place) and ``done(landed) -> bool``."""
+    """``land_all``: escort, hold, clear, land (see above). The seam for other reactions (``continue``: re-plan
+    and fly on): an object with ``start(t, lost, why)``, ``active``, ``lost``, ``reason``, ``name``,
+    ``commands(view) -> (n, 3) ENU velocity commands`` and ``done(landed) -> bool``."""
 
     name = "land_all"
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, setpoint_timeout_s: float, land_clearance_m: float, brake_accel_m_s2: float) -> None:
         self.n = n
+        self.timeout_s = setpoint_timeout_s
+        self.clearance_m = land_clearance_m
+        self.brake = brake_accel_m_s2
         self.t0: float | None = None
         self.lost: set[int] = set()
         self.reason = ""
+        self._escort: tuple[int, np.ndarray, float] | None = None  # (lost vehicle, its velocity, until)
+        self._stops: dict[int, np.ndarray] = {}  # predicted rest position of each unheard lost vehicle
+        self._hold_until: float | None = None
+        self._clear_since: float | None = None
+        self._landing = False
 
     def start(self, t: float, lost: set[int], reason: str) -> None:
         if self.t0 is None:
@@ -218,17 +243,54 @@ class LandAll:
     def active(self) -> bool:
         return self.t0 is not None
 
-    def commands(self, t: float) -> np.ndarray | None:
-        assert self.t0 is not None
-        if t < self.t0 + HOLD_BEFORE_LAND_S:
-            return None
-        v = np.zeros((self.n, 3))
-        v[:, 2] = -LAND_SPEED_M_S
+    def commands(self, view: ReactionView) -> np.ndarray:
+        t, v = view.t, np.zeros((self.n, 3))
+        unheard = [i for i in sorted(self.lost) if not view.heard[i]]
+        for i in unheard:  # where an unheard vehicle comes to rest: its last command until its timeout, then brakes
+            if i not in self._stops:
+                vel = view.last_command[i]
+                t_stop = view.last_setpoint_t[i] + self.timeout_s
+                speed = float(np.linalg.norm(vel))
+                brake = vel * (speed / (2.0 * self.brake)) if speed > 0 else np.zeros(3)
+                self._stops[i] = view.seen[i] + vel * max(t_stop - view.last_seen_t[i], 0.0) + brake
+                if self._escort is None and t < t_stop:
+                    self._escort = (i, vel.copy(), t_stop)
+        if self._escort is not None and t < self._escort[2]:  # fly with it until its own timeout stops it
+            v[:] = self._escort[1]
+            return v
+        if self._hold_until is None:
+            self._hold_until = t + HOLD_BEFORE_LAND_S
+        faulty_heard = [i for i in self.lost if view.heard[i]]
+        for i in faulty_heard:  # a vehicle that cannot fly is landed first
+            v[i, 2] = -LAND_SPEED_M_S
+        if t < self._hold_until:
+            return v
+        if not self._landing:
+            if self._clear_since is None:
+                self._clear_since = t
+            clear = True
+            for k in range(self.n):
+                if k in self.lost:
+                    continue
+                for p_stop in self._stops.values():
+                    d = view.seen[k, :2] - p_stop[:2]
+                    dist = float(np.hypot(d[0], d[1]))
+                    if dist < self.clearance_m:
+                        clear = False
+                        away = d / dist if dist > 1e-6 else np.array([1.0, 0.0])
+                        v[k, :2] = CLEAR_SPEED_M_S * away
+            if clear or t - self._clear_since > CLEAR_TIMEOUT_S:
+                self._landing = True
+            else:
+                return v
+        for k in range(self.n):
+            if k not in self.lost or view.heard[k]:
+                v[k] = (0.0, 0.0, -LAND_SPEED_M_S)
         return v
 
     def done(self, landed: np.ndarray) -> bool:
         reachable = [i for i in range(self.n) if i not in self.lost]
-        return bool(np.all(landed[reachable]))
+        return self._landing and bool(np.all(landed[reachable]))
 
 
 REACTIONS = {"land_all": LandAll}
@@ -286,10 +348,11 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     links = _Links(n, dist_.link, seed) if dist_.link.active else None
     noise_rng = np.random.default_rng([seed, 7]) if dist_.position_noise_m > 0 else None
     silent_until = np.full(n, -np.inf)  # a silent fault's end (inf: for good)
-    held = np.zeros(n, dtype=bool)  # braked and hovering on their own (mode fault, setpoint timeout)
+    held = np.zeros(n, dtype=bool)  # braked and hovering on their own: setpoint timeout (a new setpoint resumes)
+    piloted = np.zeros(n, dtype=bool)  # a mode fault: a pilot has it, it follows no setpoint
     last_seen_t = np.zeros(n)  # when the law last got each vehicle's position
     last_setpoint_t = np.zeros(n)
-    react = REACTIONS[reaction](n)
+    react = REACTIONS[reaction](n, sf.setpoint_timeout_s, sf.land_clearance_m, scenario.vehicles.brake_accel_m_s2)
     pending = list(faults)
     fault_log: list[dict] = []
     gusts: list[tuple[float, int | None]] = []  # (end time, vehicle) of scripted gusts in force
@@ -298,14 +361,18 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     tracking_bad = np.zeros(n)  # seconds each vehicle has been off its command
     contacts: set[tuple[int, str]] = set()
     contact_events = 0
+    contact_log: list[dict] = []
     impacts = 0
     obstacles_ned = _obstacles_ned(scenario) if quad else None
     radii = np.array([o.radius_m for o in scenario.workspace.obstacles], dtype=float)
     seen = fleet.positions().copy()
     v_cmd = np.zeros((n, 3))
+    last_sent = np.zeros((n, 3))  # the last command each vehicle received (ENU)
     abort_t: float | None = None
     hard_impact = _hard_impact_m_s()
     human_profile = bool(scenario.human.profile)
+    edge_i, edge_j, d_star = ctrl.spec.edge_i, ctrl.spec.edge_j, ctrl.spec.bounds.d_star
+    est_ratio_max = 0.0
     no_human = np.zeros(3)
     silent = np.zeros(n, dtype=bool)
     any_silent = False
@@ -327,7 +394,7 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 assert f.vehicle is not None  # Fault checks it for every kind but gust
                 if quad is not None:
                     quad.fleet.hold(f.vehicle)
-                held[f.vehicle] = True
+                piloted[f.vehicle] = True
                 react.start(t, {f.vehicle}, f"vehicle {f.vehicle} switched to {f.mode}")
             elif f.kind == "gust":
                 assert quad is not None and f.velocity_m_s is not None
@@ -354,11 +421,17 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             last_seen_t[got] = t
         u = human_velocity_at(scenario, t) if human_profile else no_human
         out = ctrl.step(t, seen, u, dt)
-        ratio = out.max_bound_ratio
+        ratio = out.max_bound_ratio  # what the law saw (the supervisor acts on it)
         if not react.active:
-            if ratio > log.step_ratio_max:
-                log.step_ratio_max = ratio
-            log.violations += out.violations
+            if seen is truth:
+                true_ratio, true_violations = ratio, out.violations
+            else:  # noise, loss or a silent vehicle: the figures are the truth's, not the law's estimates
+                true_ratio, true_violations = _true_bound_ratio(truth, edge_i, edge_j, d_star, out)
+                if ratio > est_ratio_max:
+                    est_ratio_max = ratio
+            if true_ratio > log.step_ratio_max:
+                log.step_ratio_max = true_ratio
+            log.violations += true_violations
         if human_profile and np.any(u):
             human_s += dt
         if k % log_every == 0:
@@ -379,9 +452,13 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             now = quad.fleet.contacts(obstacles_ned, radii)
             if now or contacts:
                 now_set = set(now)
-                contact_events += len(now_set - contacts)
+                new_contacts = now_set - contacts
+                contact_events += len(new_contacts)
+                contact_log += [{"t_s": round(t, 3), "vehicle": int(i), "with": what}
+                                for i, what in sorted(new_contacts)]
                 contacts = now_set
-        if supervise and k % sup_every == 0 and not react.active:
+        # (also after an abort: a vehicle found lost then is one the landing need not wait for)
+        if supervise and k % sup_every == 0:
             lost = {i for i in range(n) if t - last_seen_t[i] > sf.stale_telemetry_s}
             if quad is not None:
                 tilt = np.degrees(np.abs(quad.fleet.euler_rad[:, :2])).max(axis=1)
@@ -389,7 +466,7 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 err = quad.fleet.vel_ned[:, _SWAP_XY] * [1.0, 1.0, -1.0] - v_cmd
                 off = (np.hypot(err[:, 0], err[:, 1]) > sf.tracking_error_xy_m_s) | (
                     np.abs(err[:, 2]) > sf.tracking_error_z_m_s)
-                tracking_bad = np.where(off & ~held, tracking_bad + sup_every * dt, 0.0)
+                tracking_bad = np.where(off & ~held & ~piloted, tracking_bad + sup_every * dt, 0.0)
                 lost |= {i for i in range(n) if tracking_bad[i] > sf.tracking_time_s}
             if lost:
                 react.start(t, lost, "vehicle(s) " + ", ".join(map(str, sorted(lost))) + " lost or faulty")
@@ -408,26 +485,31 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             break
         # -- commands to the vehicles ----------------------------------------------------------
         if react.active:
-            v_cmd = _reaction_commands(react, t, quad, fleet, held, silent, n)
+            v_cmd = react.commands(ReactionView(t, seen, last_seen_t, last_sent, last_setpoint_t,
+                                                t - last_seen_t < 0.5 * sf.stale_telemetry_s))
         else:
             v_cmd = out.velocity_enu
-        if quad is not None and (links is not None or any_silent or react.active or (faults and held.any())):
+        if quad is not None and (links is not None or any_silent or react.active or (faults and piloted.any())):
             got, rows = links.setpoints(t, v_cmd, silent) if links is not None else (~silent, v_cmd)
-            follow = got & ~held
-            if react.active and react.commands(t) is None:
-                follow[:] = False
-            if follow.any():
+            got &= ~piloted
+            for i in map(int, np.flatnonzero(got & held)):  # a new setpoint ends a vehicle's own timeout hold
+                held[i] = False
+                quad.fleet.set_mode(i, quad.Mode.VELOCITY)
+            if got.any():
                 v_ned = rows[:, _SWAP_XY]
                 v_ned[:, 2] *= -1.0
-                quad.fleet.set_velocity_targets(v_ned, mask=follow)
+                quad.fleet.set_velocity_targets(v_ned, mask=got)
+                last_sent = np.where(got[:, None], rows, last_sent)
             last_setpoint_t[got] = t
             for i in range(n):  # the vehicle's own setpoint timeout: brake and hover
-                if not held[i] and t - last_setpoint_t[i] > sf.setpoint_timeout_s:
+                if not held[i] and not piloted[i] and t - last_setpoint_t[i] > sf.setpoint_timeout_s:
                     held[i] = True
                     quad.fleet.hold(i)
             quad.fleet.advance(dt)
         else:
             fleet.apply(v_cmd, dt)
+            last_sent = v_cmd
+            last_setpoint_t[:] = t
         if quad is not None and k % log_every == 0:  # the touchdown speed is kept until the next contact
             impacts = max(impacts, int(np.sum(quad.fleet.touchdown_speed_m_s > hard_impact)))
         k += 1
@@ -442,10 +524,13 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     # the logged samples can miss a peak between them: report the worst over every control step
     summary["max_bound_ratio"] = max(summary["max_bound_ratio"], log.step_ratio_max)
     summary["bound_violations"] = log.violations
+    if links is not None or noise_rng is not None or faults:
+        summary["max_bound_ratio_estimate"] = est_ratio_max  # the law's own view, with its stale or noisy inputs
     summary["model"] = model
     summary["control_rate_hz"] = scenario.simulation.rate_hz
     summary["seed"] = int(seed)
     summary["contacts"] = contact_events
+    summary["contact_events"] = contact_log[:20]
     summary["ground_impacts"] = impacts
     summary["abort_t_s"] = abort_t
     summary["abort_reason"] = react.reason
@@ -476,23 +561,14 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     return SimulationResult(summary, out_dir if out_dir is not None else Path(), log)
 
 
-def _reaction_commands(react: LandAll, t: float, quad: QuadrotorFleet | None, fleet: Any, held: np.ndarray,
-                       silent: np.ndarray, n: int) -> np.ndarray:
-    """The reaction's commands (ENU); a hold is velocity zero (the vehicles brake where they are)."""
-    v = react.commands(t)
-    if v is None:
-        if quad is not None:
-            for i in range(n):
-                if not silent[i] and not held[i]:
-                    held[i] = True
-                    quad.fleet.hold(i)
-        return np.zeros((n, 3))
-    if quad is not None:  # landing: every reachable vehicle descends in velocity mode
-        for i in range(n):
-            if held[i] and not silent[i]:
-                held[i] = False
-                quad.fleet.set_mode(i, quad.Mode.VELOCITY)
-    return v
+def _true_bound_ratio(p: np.ndarray, i: np.ndarray, j: np.ndarray, d_star: np.ndarray, out: Any
+                      ) -> tuple[float, int]:
+    """The max bound ratio and the number of edges outside their bounds of the true positions ``p``, against
+    the bounds the law used at this step (``control.ppc.bound_ratio``)."""
+    e = np.linalg.norm(p[i] - p[j], axis=-1) - d_star
+    rl, ru = out.rho_low_m, out.rho_up_m
+    r = np.where(e >= 0, e / ru, -e / rl)
+    return float(r.max()) if len(r) else 0.0, int(np.count_nonzero((e <= -rl) | (e >= ru)))
 
 
 def _hard_impact_m_s() -> float:

@@ -49,6 +49,8 @@ def test_set_and_perturb_grammar() -> None:
     (["--perturb", "wind:speed=5:1"], "wind.speed"),
     (["--perturb", "fault:kind=wing"], "wing"),
     (["--seeds", "0"], "--seeds"),
+    (["--scheduler", "nonsense"], "--scheduler"),
+    (["--workers", "0"], "--workers"),
 ])
 def test_bad_set_and_perturb_exit_2_naming_the_key(tmp_path, capsys, args: list[str], named: str) -> None:
     code = main(["sweep", S1, "--run-dir", str(tmp_path / "x"), *args])

@@ -93,6 +93,16 @@ def run(args: argparse.Namespace) -> int:
     from formation.sweep.engine import dashboard_link, run_sweep, start_client
 
     out = Path(args.run_dir)
+    if args.scheduler != "local":
+        from distributed.comm.addressing import parse_address
+
+        try:
+            _, loc = parse_address(args.scheduler)
+            if not loc.rpartition(":")[2].isdigit():
+                raise ValueError("missing port number")
+        except ValueError as exc:
+            return _err(f"--scheduler {args.scheduler!r}: not 'local' nor a scheduler address like "
+                        f"tcp://HOST:8786 ({exc})")
     try:
         client = start_client(args.scheduler, args.workers)
     except (OSError, TimeoutError) as exc:
@@ -101,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         link = dashboard_link(client)
         n_workers = len(client.scheduler_info().get("workers", {}))
-        print(f"formation sweep: {len(plan.runs)} runs ({args.mode}) on {n_workers} workers"
+        print(f"formation sweep: {len(plan.runs)} runs ({args.mode}) on {n_workers} worker(s)"
               + (f"; dashboard {link}" if link else ""), file=sys.stderr)
         bar = None
         if not args.quiet:
