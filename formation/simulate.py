@@ -323,8 +323,10 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     faults = tuple(scenario.faults)
     n = scenario.n_vehicles
     if model == "kinematic":
-        if dist_.windy or any(f.kind in ("motor", "gust") for f in faults):
-            raise ValueError("wind, gusts and motor faults need the quadrotor model (--model quadrotor)")
+        if dist_.windy or dist_.link.active or dist_.position_noise_m > 0 or faults:
+            # the kinematic loop has no vehicle to brake, tilt or lose a link: it flies the law's commands exactly
+            raise ValueError("scripted faults and disturbances (wind, link, noise) need the quadrotor model "
+                             "(--model quadrotor)")
         fleet: KinematicFleet | QuadrotorFleet = KinematicFleet(start)
     else:
         from sim.wind import WindModel
