@@ -178,7 +178,8 @@ def test_a_worker_crash_is_a_failed_row(tmp_path) -> None:
     import dask
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the worker processes cannot import this file
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):  # no retry on a new worker
+    # no retry on a new worker, and one task at a time on a worker (a crash takes no queued task along)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}):
         c = start_client("local", 1, dashboard=False)
         try:
             rows = {r["run_id"]: r for r in run_sweep(make_plan(S1, SHORT, [], 3, "inprocess"), tmp_path, client=c,

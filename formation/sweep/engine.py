@@ -140,7 +140,10 @@ def run_sweep(plan: Plan, out: Path, *, client: Any | None = None, resume: bool 
     return rows
 
 
-RESUBMITS = 1  # a task lost with its worker (a crash, or its result gone before it was fetched) flies again once
+# A task lost with its worker flies again once: a result lost before it was fetched, or KilledWorker (Dask gave up
+# after distributed.scheduler.allowed-failures crashes, which counts every task on the dying worker, innocent or
+# not). A run that kills its worker again is then a failed row.
+RESUBMITS = 1
 
 
 def _run_dask(client: Any, plan: Plan, todo: Iterable[RunSpec], task: Callable, take: Callable) -> None:
@@ -162,8 +165,8 @@ def _run_dask(client: Any, plan: Plan, todo: Iterable[RunSpec], task: Callable, 
         r, attempt = futures.pop(fut)
         try:
             row = fut.result()
-        except Exception as exc:  # the worker died (KilledWorker) or the result was lost with it: not the run's
-            if attempt < RESUBMITS:  # own error (a run that raises returns a failed row from _task)
+        except Exception as exc:  # the worker died, or the result was lost with it: not the run's own error
+            if attempt < RESUBMITS:  # (a run that raises returns a failed row from _task, not an exception)
                 again = submit(r, attempt + 1)
                 futures[again] = (r, attempt + 1)
                 ac.add(again)
