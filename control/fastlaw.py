@@ -234,6 +234,10 @@ class CompiledFormationController(FormationController):
         if not s.normalize:
             raise ValueError("CompiledFormationController flies the normalized leader law only "
                              "(navigation.normalize: true); use control.law.FormationController for eq. 10 as printed")
+        if s.nav_point != "leader" or s.goal_offset is not None:
+            raise ValueError("CompiledFormationController navigates the leader to the waypoint only (nav_point "
+                             "'leader', no goal_offset: a formation re-planned after a loss); use "
+                             "control.law.FormationController")
         w = s.world
         self._ei = np.ascontiguousarray(s.edge_i, dtype=np.int64)
         self._ej = np.ascontiguousarray(s.edge_j, dtype=np.int64)
@@ -252,6 +256,11 @@ class CompiledFormationController(FormationController):
         super().engage(t_s)
         self._goal_arr[0] = 0
         self._reached_arr[:] = np.nan
+
+    def resume(self, t_s: float, goal: int, reached: list[float | None]) -> None:
+        super().resume(t_s, goal, reached)
+        self._goal_arr[0] = int(goal)
+        self._reached_arr[:] = [np.nan if x is None else float(x) for x in reached]
 
     def step(self, t_s: float, positions_enu: np.ndarray, human_u_enu: np.ndarray | None, dt_s: float
              ) -> ControlOutput:
@@ -294,5 +303,7 @@ class CompiledFormationController(FormationController):
 
 
 def fast_controller(spec: ControlSpec) -> FormationController:
-    """The compiled route for a normalized spec, the reference class otherwise (eq. 10 as printed)."""
-    return CompiledFormationController(spec) if spec.normalize else FormationController(spec)
+    """The compiled route for a normalized spec navigating its leader, the reference class otherwise (eq. 10
+    as printed, or a formation re-planned to navigate its centroid or an offset goal)."""
+    compiled = spec.normalize and spec.nav_point == "leader" and spec.goal_offset is None
+    return CompiledFormationController(spec) if compiled else FormationController(spec)

@@ -298,7 +298,7 @@ REACTIONS = {"land_all": LandAll}
 
 def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinematic", plots: bool = True,
                    progress: bool = True, *, seed: int = 0, disturbances: Disturbances | None = None,
-                   write: bool = True, scenario_text: str | None = None, reaction: str = "land_all",
+                   write: bool = True, scenario_text: str | None = None, reaction: str | None = None,
                    ) -> SimulationResult:
     """Fly ``scenario`` in process. ``write=False`` (a sweep): nothing is written, ``out_dir`` may be None;
     the summary and the in-memory log are returned. ``scenario_text``: the YAML to save as scenario.yaml
@@ -308,7 +308,9 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     Scripted faults (``scenario.faults``, times counted from engagement here): ``silent`` (the vehicle's
     links die), ``motor`` (rotor thrust factor), ``mode`` (the vehicle stops following and holds),
     ``gust`` (extra wind). A lost or faulty vehicle, or a bound ratio at ``safety.land_bound_ratio``,
-    starts ``reaction`` (``land_all``: :class:`LandAll`)."""
+    starts ``reaction`` (default the scenario's ``safety.on_vehicle_loss``; only ``land_all``,
+    :class:`LandAll`, is modelled in process: a scenario that says ``continue`` and scripts faults is refused
+    by name rather than flown with another reaction)."""
     from control.fastlaw import fast_controller
     from scenario.adapt import control_spec
 
@@ -318,9 +320,16 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     problems = ctrl.check_initial(start)
     if problems:
         raise ValueError("initial configuration outside the PPC bounds at t = 0: " + "; ".join(problems))
+    faults = tuple(scenario.faults)
+    if reaction is None:  # the scenario's: safety.on_vehicle_loss
+        reaction = scenario.safety.on_vehicle_loss
+        if reaction not in REACTIONS and faults:
+            raise ValueError(f"safety.on_vehicle_loss is {reaction}, but the in-process loop models only "
+                             f"{', '.join(REACTIONS)}: fly the scripted faults with formation demo or formation "
+                             "bench faults (the ground station), or set safety.on_vehicle_loss: land_all")
+        reaction = reaction if reaction in REACTIONS else "land_all"  # no fault: nothing is lost, no reaction
     if reaction not in REACTIONS:
         raise ValueError(f"unknown reaction {reaction!r}; known: {', '.join(REACTIONS)}")
-    faults = tuple(scenario.faults)
     n = scenario.n_vehicles
     if model == "kinematic":
         if dist_.windy or dist_.link.active or dist_.position_noise_m > 0 or faults:

@@ -67,3 +67,19 @@ def test_compiled_route_refuses_the_unnormalized_law() -> None:
         CompiledFormationController(spec)
     assert type(fast_controller(spec)) is FormationController
     assert type(fast_controller(_specs()[0])) is CompiledFormationController
+
+
+def test_a_replanned_spec_takes_the_reference_route_and_resume_keeps_progress():
+    spec = control_spec(load_scenario("configs/scenario1.yaml"))
+    for other in (dataclasses.replace(spec, nav_point="centroid"),
+                  dataclasses.replace(spec, goal_offset=np.array([0.5, 0.0, 0.0]))):
+        assert type(fast_controller(other)) is FormationController
+        with pytest.raises(ValueError, match="FormationController"):
+            CompiledFormationController(other)
+    fast, ref = CompiledFormationController(spec), FormationController(spec)
+    p = np.array([[20.0, 4.0, 10.0]]) + np.asarray(load_scenario("configs/scenario1.yaml").formation.offsets_m)
+    for c in (fast, ref):
+        c.resume(30.0, 1, [12.0, None, None])
+    a, b = fast.step(30.1, p, None, 0.05), ref.step(30.1, p, None, 0.05)
+    assert a.waypoint_index == b.waypoint_index == 1 and a.waypoints_reached_s == b.waypoints_reached_s
+    np.testing.assert_allclose(a.velocity_enu, b.velocity_enu, atol=1e-12)
