@@ -1,4 +1,4 @@
-"""``formation demo``: five simulated vehicles, the ground station and (scenario 2) the scripted
+"""``formation demo``: the scenario's simulated vehicles, the ground station and (scenario 2) the scripted
 joystick as separate processes on loopback; waits for the mission, stops everything it started,
 and writes a report computed from the simulator's truth.
 
@@ -51,7 +51,7 @@ DEFAULT_SPEEDUP = 5.0
 
 
 DESCRIPTION = """\
-Starts formation sim (five simulated vehicles), formation gcs and, when the scenario has a human
+Starts formation sim (the scenario's vehicles.count vehicles), formation gcs and, when the scenario has a human
 profile, formation joystick replaying it, as separate processes on loopback UDP; waits for the
 mission, stops everything it started, and writes a report computed from the simulator's truth."""
 
