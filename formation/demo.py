@@ -42,7 +42,9 @@ from rundir import (
     SCENARIO_YAML,
     SUMMARY_JSON,
     TRAJECTORY,
+    VIEW_PNG,
 )
+from view.address import DEFAULT_VIEW
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = {"1": "scenario1.yaml", "2": "scenario2.yaml"}
@@ -85,6 +87,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout-s", type=float, default=None, metavar="S",
                    help="wall seconds before giving up (default: 60 + twice the scenario's duration / K)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--view", nargs="?", const=DEFAULT_VIEW, default=None, metavar="[HOST:]PORT",
+                   help=f"the ground station serves a live 3D view of the flight (default {DEFAULT_VIEW} when "
+                        "given without a value; loopback only: formation gcs --view-expose for more); a "
+                        f"screenshot saved as {VIEW_PNG} in the run directory goes into report.html")
     p.add_argument("--free-run", action="store_true",
                    help="the simulator keeps --speedup even when the ground station falls behind (it then holds "
                         "and lands: safety.max_tick_late_s); default: lockstep, the simulator waits for it")
@@ -118,7 +124,8 @@ def _stop(proc: subprocess.Popen, name: str, grace_s: float = 10.0) -> int:
 
 def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: float = DEFAULT_SPEEDUP,
              base_port: int | None = None, joystick_port: int = 14600, timeout_s: float | None = None,
-             progress: bool = True, lockstep: bool = True, ports: str | None = None) -> DemoResult:
+             progress: bool = True, lockstep: bool = True, ports: str | None = None,
+             view: str | None = None) -> DemoResult:
     from scenario import load_scenario, require_flyable
 
     layout = ports or default_layout(autopilot)
@@ -129,6 +136,10 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     port_args = ["--ports", layout] + (["--base-port", str(base_port)] if base_port is not None else [])
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts
+    if view is not None:
+        from view.address import check_view_binding, parse_view_address
+
+        check_view_binding(parse_view_address(view)[0], expose=False)  # a ViewAddressError is a ValueError
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} already holds files: give a new or empty --run-dir directory (nothing is overwritten)")
     out.mkdir(parents=True, exist_ok=True)
@@ -159,7 +170,8 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
         gcs_log = open(out / DEMO_GCS_LOG, "w")  # noqa: SIM115
         logs.append(gcs_log)
         gcs_args = cmd + ["gcs", str(config), "--autopilot", autopilot, "--run-dir", str(gcs_dir),
-                          "--joystick", f"udpin:127.0.0.1:{joystick_port}", *(["--lockstep"] if lockstep else [])]
+                          "--joystick", f"udpin:127.0.0.1:{joystick_port}", *(["--lockstep"] if lockstep else []),
+                          *(["--view", view] if view is not None else [])]
         for url in links:
             gcs_args += ["--vehicle", url]
         gcs = subprocess.Popen(gcs_args, stdout=gcs_log, stderr=subprocess.STDOUT, env=env)
@@ -266,7 +278,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_demo(config, out, autopilot=args.autopilot, speedup=args.speedup, base_port=args.base_port,
                           joystick_port=args.joystick_port, timeout_s=args.timeout_s, progress=not args.quiet,
-                          lockstep=not args.free_run, ports=args.ports)
+                          lockstep=not args.free_run, ports=args.ports, view=args.view)
     except ConfigError as exc:
         print(f"formation demo: {exc}", file=sys.stderr)
         return 2

@@ -13,9 +13,14 @@ import argparse
 import asyncio
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from mavio.urls import KINDS, LinkAddress, url_type
+from view.address import DEFAULT_VIEW
+
+if TYPE_CHECKING:
+    from view.frame import Frame
 
 DESCRIPTION = """\
 Connects to every vehicle of the SCENARIO (ArduPilot or PX4, told apart by system id), checks they
@@ -78,6 +83,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep each vehicle's own GUID_TIMEOUT / COM_OF_LOSS_T instead of setting "
                         "safety.setpoint_timeout_s before arming (the flight is refused when a vehicle's value "
                         "fails a check of control.checks.physical_findings)")
+    p.add_argument("--view", nargs="?", const=DEFAULT_VIEW, default=None, metavar="[HOST:]PORT",
+                   help=f"serve a live 3D view of the flight in the browser (default {DEFAULT_VIEW} when given "
+                        "without a value): vehicles, edges by bound ratio, obstacles, waypoints, the human input, "
+                        "the supervisor, a vehicle table and the edge errors against their bounds; read-only")
+    p.add_argument("--view-expose", action="store_true",
+                   help="allow a --view address that is not loopback (e.g. 0.0.0.0:8080); warns when signing "
+                        "(--key) is off")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
@@ -133,6 +145,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"formation gcs: --joystick {joystick} is not a loopback address: anyone who can reach it could "
               "steer the leader; add --joystick-expose to allow it (and use --key)", file=sys.stderr)
         return ExitCode.USAGE
+    view_address = None
+    if args.view is not None:
+        from view.address import ViewAddressError, check_view_binding, parse_view_address
+
+        try:
+            view_address = parse_view_address(args.view)
+            check_view_binding(view_address[0], args.view_expose)
+        except ViewAddressError as exc:
+            print(f"formation gcs: {exc}", file=sys.stderr)
+            return ExitCode.USAGE
     if args.run_dir:
         from pathlib import Path
 
@@ -153,17 +175,52 @@ def run(args: argparse.Namespace) -> int:
     if len(set(urls)) != len(urls):  # the same address, however it is spelled
         print(f"formation gcs: the same vehicle link is given twice: {[str(u) for u in urls]}", file=sys.stderr)
         return ExitCode.USAGE
+    server = None
     try:
         from gcs.telemetry import warm_up
 
         warm_up()  # before the event loop: loading the kernels inside it would stall the links
+        if view_address is not None:
+            server = start_view(scenario, view_address, key is not None, "formation gcs")
         return asyncio.run(fly(scenario, urls, args.autopilot, joystick, args.forward, args.run_dir, args.sysid,
                                tuple(args.allow_sender or (255,)), args.discover_timeout_s, key=key,
                                joystick_expose=args.joystick_expose, lockstep=args.lockstep,
-                               keep_setpoint_timeout=args.keep_setpoint_timeout))
+                               keep_setpoint_timeout=args.keep_setpoint_timeout,
+                               view_sink=server.offer if server is not None else None))
     except LinkError as exc:
         print(f"formation gcs: {exc}", file=sys.stderr)
         return ExitCode.STARTUP
+    except ViewStartError as exc:
+        print(f"formation gcs: {exc}", file=sys.stderr)
+        return ExitCode.STARTUP
+    finally:
+        if server is not None:
+            server.close()
+
+
+class ViewStartError(RuntimeError):
+    """--view could not serve its page (port taken)."""
+
+
+def start_view(scenario, address: tuple[str, int], signed: bool, prog: str, title: str = "ground station"):
+    """Serve the page on ``address`` (already checked by :func:`view.address.check_view_binding`) from a
+    process of its own (:class:`view.process.ViewProcess`); returns it (``offer``, ``close``, ``url``)."""
+    from view.address import is_loopback_host
+    from view.process import ViewProcess
+    from view.scene import scene_from_scenario
+    from view.server import ViewError
+
+    server = ViewProcess(scene_from_scenario(scenario), *address, title=f"{scenario.name}: {title}")
+    try:
+        server.start()
+    except (ViewError, OSError) as exc:
+        raise ViewStartError(str(exc)) from exc
+    print(f"{prog}: live view on {server.url} (read-only)", file=sys.stderr, flush=True)
+    if not is_loopback_host(address[0]) and not signed:
+        print(f"{prog}: warning: the view is exposed beyond loopback (--view-expose) and signing is off (no --key): "
+              "anyone who can reach it sees every vehicle's position, and nothing authenticates the links",
+              file=sys.stderr, flush=True)
+    return server
 
 
 async def fly(scenario, urls: Sequence[str | LinkAddress], autopilot: str = "auto",
@@ -171,8 +228,10 @@ async def fly(scenario, urls: Sequence[str | LinkAddress], autopilot: str = "aut
               out: str | None = None, gcs_sysid: int = 255,
               allowed_senders: tuple[int, ...] = (255,), discover_timeout_s: float = 30.0,
               status: bool = True, key: bytes | None = None, joystick_expose: bool = False,
-              lockstep: bool = False, keep_setpoint_timeout: bool = False) -> int:
-    """Open everything, fly the mission, close everything; returns the exit code."""
+              lockstep: bool = False, keep_setpoint_timeout: bool = False,
+              view_sink: Callable[[Frame], None] | None = None) -> int:
+    """Open everything, fly the mission, close everything; returns the exit code. ``view_sink`` (``--view``)
+    is given a :class:`view.Frame` at most 10 times a second from the control tick; it must not block."""
     from gcs.commands import Commander
     from gcs.human import HumanInput
     from gcs.mission import Mission, MissionOptions
@@ -197,6 +256,10 @@ async def fly(scenario, urls: Sequence[str | LinkAddress], autopilot: str = "aut
                                      keep_setpoint_timeout=keep_setpoint_timeout),
                       StatusLine() if status else None)
     station.event = mission.event
+    if view_sink is not None:
+        from gcs.view_feed import ViewFeed
+
+        mission.view_feed = ViewFeed(view_sink)
     try:
         await station.open_vehicle_links(urls)
         if joystick:

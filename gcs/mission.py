@@ -54,6 +54,7 @@ from gcs.station import GroundStation, StartupError
 from gcs.status import StatusLine
 from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
+from gcs.view_feed import ViewFeed
 from rundir import SUMMARY_JSON, TRAJECTORY, RunDirWriter, load_trajectory, summarize, write_summary
 from scenario.adapt import figure_spec
 from scenario.model import Scenario
@@ -795,6 +796,7 @@ class Mission:
                                         "this machine cannot sustain?) and its commands would fly late")
 
     _streamed_last_tick = False
+    view_feed: ViewFeed | None = None  # --view: the tick hands the page a snapshot (gcs/view_feed.py)
 
     def _tick(self, t: float, dt: float) -> None:
         vs = self.vehicles
@@ -853,6 +855,8 @@ class Mission:
             self._supervise(p, out)
         elif mode == "hold" and self.abort is not None:
             self._watch_faulty()
+        if self.view_feed is not None:
+            self.view_feed.offer(self, t, p, out)
 
     TRACK_WINDOW_S = 1.0  # a vehicle follows its command if it matches any command of this last window
 

@@ -71,6 +71,7 @@ class Supervisor:
         self.safety = safety
         self.workspace = workspace
         self._warned: set[str] = set()
+        self.last = Decision()  # the newest decision, for the view (``--view``)
 
     def check(self, positions_enu: np.ndarray, health: list[VehicleHealth],
               max_bound_ratio: float | None = None, worst_edge: tuple[int, int] | None = None,
@@ -142,4 +143,5 @@ class Supervisor:
         if late and d.level >= Level.WARN:
             note = ", ".join(f"vehicle {h.sysid} {h.position_age_s:.2f} s" for h in late)
             d.reasons = [r + f" (late positions: {note})" for r in d.reasons]
+        self.last = d
         return d

@@ -45,6 +45,7 @@ from rundir.schema import (
     SUMMARY_JSON,
     TELEMETRY_TLOG,
     TRAJECTORY,
+    VIEW_PNG,
     CsvFile,
 )
 from rundir.tlog import TlogWriter
@@ -62,7 +63,7 @@ __all__ = [
     "DEMO_GCS_LOG", "DEMO_JOYSTICK_LOG", "DEMO_SIM_LOG", "DEMO_TRUTH_DIR", "EDGES", "EDGE_ERRORS_PNG",
     "EVENTS_JSONL", "EVENTS_LOG", "EVENT_FIELDS", "FINAL_WINDOW_S", "HUMAN_PNG", "LEADER_VS_CENTROID_PNG",
     "PATHS_3D_PNG", "REPORT_HTML", "SCENARIO_YAML", "SNAPSHOTS_PNG", "SUMMARY_JSON", "TELEMETRY_TLOG",
-    "TRAJECTORY", "CsvFile", "FigureSpec", "RunDataError", "RunDirWriter", "TlogWriter", "Trajectory",
+    "TRAJECTORY", "VIEW_PNG", "CsvFile", "FigureSpec", "RunDataError", "RunDirWriter", "TlogWriter", "Trajectory",
     "TruthLogWriter", "edge_series", "has_data_row", "load_trajectory", "read_csv", "read_events",
     "read_summary", "summarize", "waypoint_times", "write_commands_csv", "write_edges_csv", "write_summary",
     "write_trajectory_csv",

@@ -85,6 +85,10 @@ SCENARIO_YAML = "scenario.yaml"
 REPORT_HTML = "report.html"
 """``formation report --html`` and the demo: the page showing the PNG plots below and the summary."""
 
+VIEW_PNG = "live_view.png"
+"""A screenshot of the live 3D view (``--view``) taken while the run flew, by whoever watched it (the
+browser test saves one during the demo); report.html shows it first when it is there."""
+
 # the PNG plots of ``formation report`` (written beside the data, linked from report.html)
 PATHS_3D_PNG = "paths_3d.png"
 SNAPSHOTS_PNG = "snapshots.png"

@@ -5,6 +5,8 @@ TYPE_CHECKING alike) points down the layers of the README's architecture section
         |            \\
        gcs           sim            never each other: they meet only in MAVLink bytes
         |  \\        /  |
+        |   view      |             the live 3D view (frames in, a page out): no mavio, gcs, sim
+        |    |        |
         | scenario    |
         |  /   \\      |
      control  mavio  rundir         control, mavio, rundir import nothing of ours
@@ -18,16 +20,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("control", "scenario", "mavio", "rundir", "sim", "gcs", "formation")
+OURS = ("control", "scenario", "mavio", "rundir", "view", "sim", "gcs", "formation")
 #: what each package may import (besides itself, the standard library and third-party packages)
 ALLOWED: dict[str, set[str]] = {
     "control": set(),
     "mavio": set(),
     "rundir": set(),
     "scenario": {"control", "mavio", "rundir"},
-    "sim": {"scenario", "mavio", "rundir"},
-    "gcs": {"control", "scenario", "mavio", "rundir"},
-    "formation": {"control", "scenario", "mavio", "rundir", "sim", "gcs"},
+    # the live view's vocabulary and server: below gcs and sim (both hand it frames, as both write a run
+    # directory), above the scenario it draws; it never imports mavio, gcs or sim, so it holds no link
+    "view": {"control", "scenario", "rundir"},
+    "sim": {"scenario", "mavio", "rundir", "view"},
+    "gcs": {"control", "scenario", "mavio", "rundir", "view"},
+    "formation": {"control", "scenario", "mavio", "rundir", "view", "sim", "gcs"},
 }
 
 

@@ -39,6 +39,7 @@ from formation.report.plotting import (
 from formation.report.reading import RunData, load_run
 from rundir import COMMANDS, EDGES, REPORT_HTML, TRAJECTORY, RunDataError, read_csv
 from scenario import ConfigError
+from view.address import DEFAULT_VIEW
 
 __all__ = [
     "PLOTS", "RunData", "RunDataError", "add_arguments", "envelope_indices", "load_run", "plot_commands",
@@ -54,13 +55,15 @@ input), and with --html an offline report.html showing them all."""
 
 EXAMPLES = (
     ("formation report runs/gcs", "the PNG plots, next to the CSV files"),
+    ("formation report runs/demo --view", "replay the run in the browser on 127.0.0.1:8080 (slider, play, pause)"),
     ("formation report runs/s1 --html --title 'scenario 1'", "and report.html"),
 )
 
 EXIT_CODES = (
     (0, "plots written"),
     (2, "bad arguments, or not a run directory (no trajectory.csv) or an unreadable one"),
-    (130, "Ctrl-C"),
+    (3, "--view: the page could not be served (port in use)"),
+    (130, "Ctrl-C (with --view: how the replay ends)"),
 )
 
 
@@ -69,6 +72,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"run directory with {TRAJECTORY.name} (and {EDGES.name}, {COMMANDS.name}, ...)")
     parser.add_argument("--html", action="store_true", help=f"also write DIR/{REPORT_HTML} showing every plot")
     parser.add_argument("--title", default=None, help="title of the HTML report")
+    parser.add_argument("--view", nargs="?", const=DEFAULT_VIEW, default=None, metavar="[HOST:]PORT",
+                        help=f"instead of plotting, replay the run in the live view's page (default {DEFAULT_VIEW} "
+                             "when given without a value) with a time slider, play and pause, until Ctrl-C; needs "
+                             "DIR/scenario.yaml")
+    parser.add_argument("--view-expose", action="store_true",
+                        help="allow a --view address that is not loopback (e.g. 0.0.0.0:8080)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
         what = "does not exist" if not d.exists() else f"has no {TRAJECTORY.name} (not a run directory)"
         print(f"formation report: {d} {what}", file=sys.stderr)
         return 2
+    if args.view is not None:
+        return _replay(d, args.view, args.view_expose, args.title)
     start = time.monotonic()
     notes: list[str] = []
     try:
@@ -92,3 +103,49 @@ def run(args: argparse.Namespace) -> int:
         print(p)
     print(f"{len(written)} files in {time.monotonic() - start:.1f} s", file=sys.stderr)
     return 0
+
+
+def _replay(d: Path, view: str, expose: bool, title: str | None) -> int:
+    import threading
+
+    from rundir import SCENARIO_YAML
+    from scenario import load_scenario
+    from view.address import ViewAddressError, check_view_binding, parse_view_address
+    from view.replay import Replay
+    from view.scene import scene_from_scenario
+    from view.server import ViewError, ViewServer
+
+    try:
+        host, port = parse_view_address(view)
+        check_view_binding(host, expose)
+    except ViewAddressError as exc:
+        print(f"formation report: {exc}", file=sys.stderr)
+        return 2
+    if not (d / SCENARIO_YAML).is_file():
+        print(f"formation report: {d} has no {SCENARIO_YAML}: the replay needs the scenario flown", file=sys.stderr)
+        return 2
+    try:
+        scenario = load_scenario(d / SCENARIO_YAML)
+        scene = scene_from_scenario(scenario)
+        replay = Replay(d, scene)
+    except (RunDataError, ConfigError) as exc:
+        print(f"formation report: {exc}", file=sys.stderr)
+        return 2
+    server = ViewServer(scene, host, port, replay=replay, title=title or f"{scenario.name}: replay of {d}")
+    try:
+        server.start()
+    except (ViewError, OSError) as exc:
+        print(f"formation report: {exc}", file=sys.stderr)
+        return 3
+    import signal
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(f"formation report: replaying {d} ({replay.t0_s:.1f} .. {replay.t1_s:.1f} s) on {server.url}; "
+          "Ctrl-C to stop", file=sys.stderr, flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        server.close()
+    return 130

@@ -29,6 +29,7 @@ from rundir import (
     SNAPSHOTS_PNG,
     SUMMARY_JSON,
     TRAJECTORY,
+    VIEW_PNG,
     has_data_row,
     read_summary,
 )
@@ -36,6 +37,8 @@ from scenario import Scenario, load_scenario
 
 # file name -> caption, in the order the report shows them (paper figure numbers in brackets)
 PLOTS: dict[str, str] = {
+    VIEW_PNG: "The live 3D view (--view) while the formation flew: leader red, edges coloured by their bound "
+              "ratio, obstacles grey with their inflated spheres, waypoints (reached green, current yellow)",
     PATHS_3D_PNG: "3D paths of every vehicle; red spheres are the obstacles, green spheres the "
                   "waypoints (tolerance radius) (fig. 6/13)",
     SNAPSHOTS_PNG: "The formation at 12 instants, top view and side view; the gray circle is the "

@@ -1,0 +1,76 @@
+"""The ground station's side of ``--view``: at most ``rate_hz`` times a second, a control tick copies what
+the page shows into a :class:`view.Frame` and hands it to a callable it was given (the view's ``offer``,
+which only stores a reference). Between those ticks it costs one clock read and a comparison.
+
+The frame's positions are the tick's own (predicted) positions, the ones ``trajectory.csv`` records at
+the same mission time, so the page and the run directory agree at matching times.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from view.frame import Frame, VehicleRow
+
+if TYPE_CHECKING:
+    from control.law import ControlOutput
+    from gcs.mission import Mission
+
+FrameSink = Callable[[Frame], None]
+
+DEFAULT_RATE_HZ = 10.0
+
+
+class ViewFeed:
+    """``mission.view_feed = ViewFeed(server.offer)``; the mission's tick calls :meth:`offer`."""
+
+    def __init__(self, sink: FrameSink, rate_hz: float = DEFAULT_RATE_HZ,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        self.sink = sink
+        self.period_s = 1.0 / rate_hz
+        self.clock = clock
+        self._next = -math.inf
+        self.frames = 0
+
+    def offer(self, mission: Mission, t: float, p: np.ndarray, out: ControlOutput | None) -> None:
+        now = self.clock()
+        if now < self._next:
+            return
+        self._next = now + self.period_s
+        self.sink(self.frame(mission, t, p, out))
+        self.frames += 1
+
+    @staticmethod
+    def frame(mission: Mission, t: float, p: np.ndarray, out: ControlOutput | None) -> Frame:
+        """A copy of this tick for the page (in mission time once engaged, vehicle time before)."""
+        engaged = mission.t_engage is not None
+        abort = mission.abort
+        last = mission.supervisor.last
+        reasons: tuple[str, ...]
+        if abort is not None:
+            level, reasons = abort.level.name, (abort.reason,)
+        else:
+            level, reasons = last.level.name, tuple(last.reasons)
+        rows = tuple(VehicleRow(v.sysid, a.mode_name(v), bool(v.armed), float(v.link_age_s()), float(v.recent_loss))
+                     for v, a in zip(mission.vehicles, mission.adapters, strict=False))
+        u = r = None
+        if out is not None:
+            r = float(out.human_weight)
+            if mission.human is not None and mission.vehicles:
+                u = np.array(mission.human.velocity_enu(mission.vehicles[0].yaw_ned_rad), dtype=float)
+        return Frame(
+            t_s=float(t - mission.t_engage) if engaged and mission.t_engage is not None else float(t),
+            clock="mission" if engaged else "vehicle", source="gcs", positions_m=np.array(p, dtype=float),
+            phase=mission.phase.value, level=level, reasons=reasons, vehicles=rows,
+            edge_error_m=None if out is None else np.array(out.error_m, dtype=float),
+            edge_rho_low_m=None if out is None else np.array(out.rho_low_m, dtype=float),
+            edge_rho_up_m=None if out is None else np.array(out.rho_up_m, dtype=float),
+            waypoints_reached=tuple(x is not None for x in mission.waypoints_reached),
+            human_velocity_m_s=u, human_weight=r)
