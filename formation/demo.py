@@ -275,6 +275,15 @@ def run(args: argparse.Namespace) -> int:
     if args.speedup <= 0:
         print("formation demo: --speedup must be > 0", file=sys.stderr)
         return 2
+    if args.view is not None:
+        from view.address import ViewAddressError, check_view_binding, parse_view_address
+
+        try:
+            check_view_binding(parse_view_address(args.view)[0], expose=False)
+        except ViewAddressError as exc:
+            print(f"formation demo: {exc} (the demo serves loopback only: run formation gcs --view-expose "
+                  "yourself to expose it)", file=sys.stderr)
+            return 2
     try:
         result = run_demo(config, out, autopilot=args.autopilot, speedup=args.speedup, base_port=args.base_port,
                           joystick_port=args.joystick_port, timeout_s=args.timeout_s, progress=not args.quiet,

@@ -112,6 +112,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--key", metavar="FILE", default=None,
                         help="MAVLink 2 signing from boot with this 32-byte key file (raw or 64 hex digits): "
                              "only correctly signed input is accepted, telemetry is signed")
+    parser.add_argument("--view", nargs="?", const="127.0.0.1:8080", default=None, metavar="[HOST:]PORT",
+                        help="serve a live 3D view of the simulator's truth in the browser (default "
+                             "127.0.0.1:8080 when given without a value; needs SCENARIO): true positions, "
+                             "trails, obstacles, waypoints, each vehicle's mode and armed state; read-only")
+    parser.add_argument("--view-expose", action="store_true",
+                        help="allow a --view address that is not loopback (e.g. 0.0.0.0:8080); warns when "
+                             "signing (--key) is off")
     parser.add_argument("--no-faults", action="store_true",
                         help="ignore the SCENARIO's faults: timeline")
     parser.add_argument("--lockstep", action="store_true",
@@ -210,12 +217,32 @@ def _lockstep_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     from sim.server import SimError
+    from view.address import ViewAddressError, check_view_binding, parse_view_address
 
+    view_address = None
+    if args.view is not None:
+        try:
+            view_address = parse_view_address(args.view)
+            check_view_binding(view_address[0], args.view_expose)
+        except ViewAddressError as exc:
+            return _fail(str(exc))
+        if args.scenario is None:
+            return _fail("--view needs a SCENARIO (the page draws its obstacles and waypoints)")
     try:
         server = build_server(args)
         server.open()
     except (ValueError, SimError, OSError) as exc:
         return _fail(str(exc))
+    view = None
+    if view_address is not None:
+        from view.server import ViewError
+
+        try:
+            view = _start_view(args, server, view_address)
+        except (ViewError, OSError) as exc:
+            server.close()
+            print(f"formation sim: {exc}", file=sys.stderr)
+            return 3
     stop = threading.Event()
     stopped_by: list[int] = []
 
@@ -243,6 +270,8 @@ def run(args: argparse.Namespace) -> int:
         server.run(stop)
     finally:
         server.close()
+        if view is not None:
+            view.close()
         for s, h in old.items():
             signal.signal(s, h)
     st = server.stats
@@ -260,3 +289,29 @@ def run(args: argparse.Namespace) -> int:
                   f"down {down['packets']} / {down['dropped']} / {down['duplicated']} / {down['reordered']} / "
                   f"{down['delayed']}", flush=True)
     return EXIT_STOPPED if stopped_by else 0
+
+
+def _start_view(args: argparse.Namespace, server, address: tuple[str, int]):  # -> view.process.ViewProcess
+    """The page of the truth, from a process of its own; the server's chunks feed it (sim/view_feed.py)."""
+    import numpy as np
+
+    from scenario import load_scenario
+    from sim.view_feed import TruthFeed
+    from view.address import is_loopback_host
+    from view.process import ViewProcess
+    from view.scene import scene_from_scenario
+
+    sc = load_scenario(args.scenario)
+    scene = scene_from_scenario(sc)
+    n = server.n  # --count may fly fewer than the scenario places
+    keep = (scene.edge_i < n) & (scene.edge_j < n)
+    scene = dataclasses.replace(scene, sysids=tuple(ap.sysid for ap in server.autopilots),
+                                edge_i=np.asarray(scene.edge_i)[keep], edge_j=np.asarray(scene.edge_j)[keep])
+    view = ViewProcess(scene, *address, title=f"{sc.name}: simulator truth")
+    view.start()
+    server.view_feed = TruthFeed(view.offer)
+    print(f"formation sim: live view of the truth on {view.url} (read-only)", flush=True)
+    if not is_loopback_host(address[0]) and args.key is None:
+        print("formation sim: warning: the view is exposed beyond loopback (--view-expose) and signing is off "
+              "(no --key)", file=sys.stderr, flush=True)
+    return view

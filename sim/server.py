@@ -86,6 +86,7 @@ from sim.transport import (
     UdpListenPort,
     VehiclePort,
 )
+from sim.view_feed import TruthFeed
 
 MAX_DATAGRAM = 1200  # bytes; keeps --out datagrams under a typical path MTU
 MAX_LAG_WALL_S = 1.0
@@ -594,6 +595,8 @@ class SimServer:
             out["signing"] = {"good": sg.goodsig_count, "rejected": sg.reject_count}
         return out
 
+    view_feed: TruthFeed | None = None  # --view: the truth handed to the page (sim/view_feed.py)
+
     def _after_chunk(self) -> None:
         f = self.fleet
         t = f.t_s
@@ -614,6 +617,8 @@ class SimServer:
             ap.update(VehicleState(t, P[i], V[i], E[i], R[i], Q[i], L[i], M[i]))
             self._send(i)
         self._check_contacts(t)
+        if self.view_feed is not None:
+            self.view_feed.offer(self, t, ned_to_enu(pos))
         if self._truth is not None and t + 1e-9 >= self._next_log_t:
             enu = ned_to_enu(pos) + 0.0  # + 0.0 turns -0.0 into 0.0 for the CSV
             self._truth.positions(t, enu.tolist())

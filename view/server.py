@@ -169,9 +169,10 @@ class ViewServer:
         # the whole workspace in view, from the south-west and above (the paper's figures' angle)
         c, r = s.workspace_center_m, s.workspace_radius_m
         target = s.waypoints_m.mean(axis=0) if len(s.waypoints_m) else c  # where the formation flies
-        sv.initial_camera.look_at = tuple(target)
-        sv.initial_camera.position = (float(target[0] - 0.55 * r), float(target[1] - 0.75 * r),
-                                      float(target[2] + 0.45 * r))
+        # looking a little right of the route: the control panel covers the page's right third
+        sv.initial_camera.look_at = (float(target[0] + 0.12 * r), float(target[1] - 0.12 * r), float(target[2]))
+        sv.initial_camera.position = (float(target[0] - 0.45 * r), float(target[1] - 0.6 * r),
+                                      float(target[2] + 0.4 * r))
         sv.initial_camera.up = (0.0, 0.0, 1.0)
         sv.gui.configure_theme(control_width="large")
         for k, (c, r) in enumerate(zip(s.obstacle_centers_m, s.obstacle_radii_m, strict=True)):
@@ -203,7 +204,9 @@ class ViewServer:
                                        color=LEADER_RGB if leader else FOLLOWER_RGB, position=tuple(start),
                                        visible=False, cast_shadow=False, receive_shadow=False)
             self._veh.append(h)
-        sv.scene.add_label("/vehicles/leader_label", "leader", position=tuple(start), visible=False)
+            # a label of fixed screen size: at the workspace's scale a 0.4 m sphere is a few pixels
+            sv.scene.add_label(f"/vehicles/{sysid}/label", f"leader {sysid}" if leader else str(sysid),
+                               position=(0.0, 0.0, 0.9))
         n_obs = len(s.obstacle_radii_m)
         self._status = sv.gui.add_markdown(f"**{html.escape(self.title)}**: waiting for the first frame")
         with sv.gui.add_folder("Vehicles"):
@@ -218,7 +221,9 @@ class ViewServer:
                        {"label": "-rho_low (max)", "stroke": "#d00", "dash": (6, 4), "width": 1.5},
                        {"label": "rho_up (min)", "stroke": "#f80", "dash": (2, 3), "width": 1},
                        {"label": "-rho_low (min)", "stroke": "#f80", "dash": (2, 3), "width": 1}]
-            empty = tuple(np.zeros(0) for _ in series)
+            # one point, not none: viser's chart keeps its zoom relative to the data's x span, and an empty
+            # first data set makes that NaN for good (a blank chart)
+            empty = tuple(np.zeros(1) for _ in series)
             self._plot = sv.gui.add_uplot(empty, tuple(series), title="edge error e (m) against its bounds",
                                           aspect=1.4, legend={"show": False},
                                           scales={"x": {"time": False}})
@@ -236,10 +241,12 @@ class ViewServer:
             ratio = f.edge_ratio
             state["max_bound_ratio"] = None if ratio is None or not len(ratio) else float(np.max(ratio))
             for row in f.vehicles:
-                age = f"{row.link_age_s:.2f} s" if math.isfinite(row.link_age_s) else "never"
+                # nan: the source has no link to measure (the simulator's truth); inf: never heard
+                age = ("-" if math.isnan(row.link_age_s) else f"{row.link_age_s:.2f} s"
+                       if math.isfinite(row.link_age_s) else "never")
+                loss = "-" if math.isnan(row.packet_loss) else f"{100 * row.packet_loss:.1f} %"
                 rows.append(f"<tr><td>{row.sysid}</td><td>{html.escape(row.mode)}</td>"
-                            f"<td>{'armed' if row.armed else 'disarmed'}</td><td>{age}</td>"
-                            f"<td>{100 * row.packet_loss:.1f} %</td></tr>")
+                            f"<td>{'armed' if row.armed else 'disarmed'}</td><td>{age}</td><td>{loss}</td></tr>")
         body = "".join(rows) or "<tr><td colspan=5>no vehicle table from this source</td></tr>"
         return (f"<div id='{STATE_ELEMENT_ID}' data-state='{html.escape(json.dumps(state), quote=True)}'></div>"
                 "<table style='width:100%;font-size:0.8em;border-collapse:collapse' id='formation-vehicles'>"
@@ -268,8 +275,6 @@ class ViewServer:
                 if finite[k]:
                     h.position = tuple(p[k])
                     h.visible = True
-            if finite[0]:
-                sv.scene.add_label("/vehicles/leader_label", "leader", position=tuple(p[0] + (0.0, 0.0, 0.8)))
             if len(trail) >= 2:
                 seg = np.stack([trail[:-1], trail[1:]], axis=2).reshape(-1, 2, 3)  # (k-1)*n segments
                 seg = seg[np.all(np.isfinite(seg), axis=(1, 2))]

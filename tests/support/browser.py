@@ -18,7 +18,7 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--window-size=1200,800")
+         "--window-size=1400,850")
 STATE_JS = "const e = document.getElementById('formation-view-state'); return e ? e.dataset.state : null;"
 
 
@@ -74,3 +74,20 @@ def wait_state(driver: Any, pred: Any, timeout_s: float) -> dict:
             return st
         time.sleep(0.1)
     raise TimeoutError(f"the page's state did not get there within {timeout_s} s; last: {st}")
+
+
+def wait_for(fn: Any, timeout_s: float) -> Any:
+    """``fn()`` until it returns something truthy."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = fn()
+        if got:
+            return got
+        time.sleep(0.2)
+    raise TimeoutError(f"not there within {timeout_s} s")
+
+
+def hide_notices(driver: Any) -> None:
+    """Hide the page's pop-up notices (viser warns that WebGL runs in software here) before a screenshot."""
+    driver.execute_script("document.querySelectorAll('.mantine-Notification-root, .mantine-Notifications-root')"
+                          ".forEach(e => e.style.display = 'none')")

@@ -1,0 +1,134 @@
+"""The live view without a browser: the address rule (loopback by default, a public address refused
+without the flag, by every command that serves the page), a taken port refused instead of moved, the
+page's messages never reaching the flight's process, the ground station's feed bounded in rate, and the
+replay's frames equal to the run directory's rows."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenario import load_scenario
+from view import Frame, ViewAddressError, check_view_binding, parse_view_address, scene_from_scenario
+from view.address import DEFAULT_VIEW, is_loopback_host
+
+ROOT = Path(__file__).resolve().parents[1]
+FORMATION = str(Path(sys.executable).with_name("formation"))
+SCENARIO = ROOT / "configs" / "scenario1.yaml"
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return scene_from_scenario(load_scenario(SCENARIO))
+
+
+def test_addresses_parse_and_default_to_loopback() -> None:
+    assert DEFAULT_VIEW == "127.0.0.1:8080"
+    assert parse_view_address(DEFAULT_VIEW) == ("127.0.0.1", 8080)
+    assert parse_view_address("8081") == ("127.0.0.1", 8081)  # a bare port stays on loopback
+    assert parse_view_address("0.0.0.0:9000") == ("0.0.0.0", 9000)
+    for bad, what in (("http", "must be a number"), ("127.0.0.1:70000", "not in 1..65535"),
+                      ("[::1]:8080", "IPv6"), (":8080", "empty host"), ("1:2:3", "IPv6")):
+        with pytest.raises(ViewAddressError, match=what):
+            parse_view_address(bad)
+    assert is_loopback_host("127.0.0.1") and is_loopback_host("127.9.9.9") and is_loopback_host("localhost")
+    assert not is_loopback_host("0.0.0.0") and not is_loopback_host("192.168.1.5")
+    assert not is_loopback_host("example.org")  # a name may resolve anywhere
+
+
+def test_a_public_address_needs_the_flag() -> None:
+    check_view_binding("127.0.0.1", expose=False)
+    for host in ("0.0.0.0", "10.1.2.3", "myhost"):
+        with pytest.raises(ViewAddressError, match="--view-expose"):
+            check_view_binding(host, expose=False)
+        check_view_binding(host, expose=True)
+
+
+@pytest.mark.parametrize("argv", [
+    ["gcs", str(SCENARIO), "--view", "0.0.0.0:8080"],
+    ["demo", "1", "--view", "0.0.0.0:8080"],
+    ["sim", str(SCENARIO), "--view", "0.0.0.0:8080"],
+    ["report", str(ROOT / "configs"), "--view", "0.0.0.0:8080"],
+])
+def test_every_command_refuses_a_public_view_without_the_flag(argv: list[str], tmp_path: Path) -> None:
+    if argv[0] == "report":  # a run directory, so that only the address can be what is refused
+        (tmp_path / "trajectory.csv").write_text("t_s,id,x_m,y_m,z_m\n")
+        argv = ["report", str(tmp_path), *argv[2:]]
+    r = subprocess.run([FORMATION, *argv], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "not a loopback address" in r.stderr and "--view-expose" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def _listening_hosts(port: int) -> set[str]:
+    """Local addresses of the TCP sockets listening on ``port`` (from /proc/net/tcp)."""
+    out = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, _, state = line.split()[1], line.split()[2], line.split()[3]
+        addr, p = local.split(":")
+        if int(p, 16) == port and state == "0A":  # LISTEN
+            out.add(socket.inet_ntoa(bytes.fromhex(addr)[::-1]))
+    return out
+
+
+def test_the_view_binds_loopback_refuses_a_taken_port_and_hears_nothing_from_the_page(scene) -> None:
+    """The view process listens on 127.0.0.1 only; a second view on its port is refused (viser would move to
+    the next port by itself); and what a page sends (junk, GUI updates, camera moves) never comes back up the
+    pipe to the flight's process, the only way out of the view."""
+    import msgspec
+    import viser
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    from view.process import ViewProcess
+    from view.server import ViewError
+
+    host, port = parse_view_address(DEFAULT_VIEW)
+    v = ViewProcess(scene, host, port)
+    v.start()
+    try:
+        assert _listening_hosts(port) == {"127.0.0.1"}
+        with pytest.raises(ViewError, match="port in use"):
+            ViewProcess(scene, host, port).start()
+        v.offer(Frame(t_s=0.0, positions_m=np.zeros((5, 3))))
+        with connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],  # type: ignore[list-item]
+                     open_timeout=20) as ws:
+            ws.recv(timeout=20)  # the scene arrives: the page is connected as a browser would be
+            ws.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": "x", "updates": {"value": 1}}))
+            ws.send(msgspec.msgpack.encode({"type": "ViewerCameraMessage", "wxyz": [1, 0, 0, 0],
+                                            "position": [0, 0, 0], "fov": 1.0, "near": 0.1, "far": 100.0,
+                                            "image_height": 10, "image_width": 10, "look_at": [0, 0, 0],
+                                            "up_direction": [0, 0, 1]}))
+            try:
+                ws.send(b"\x00junk\xff")  # viser may close the connection on this: fine
+            except ConnectionClosed:
+                pass
+        assert not v._conn.poll(1.0), "the view process sent something towards the flight"
+        v.offer(Frame(t_s=1.0, positions_m=np.ones((5, 3))))
+        assert v._proc.is_alive()
+    finally:
+        v.close()
+    assert v._proc.exitcode == 0
+
+
+def test_the_feed_hands_frames_at_a_bounded_rate() -> None:
+    """The ground station's side: a tick costs a clock read between frames; at 8 Hz, 128 ticks of 1/64 s
+    hand over 16 frames (every 8th tick), and the sink's return value is ignored (nothing flows back)."""
+    from gcs.view_feed import ViewFeed
+
+    now = [0.0]
+    got: list[Frame] = []
+    feed = ViewFeed(lambda f: got.append(f) or "ignored", rate_hz=8.0, clock=lambda: now[0])  # type: ignore[func-returns-value]
+    built = []
+    feed.frame = lambda m, t, p, out: built.append(t) or Frame(t_s=t, positions_m=p)  # type: ignore[method-assign,assignment]
+    for k in range(128):
+        now[0] = k / 64  # binary fractions: exact, so the test pins the rule and not float rounding
+        feed.offer(None, k / 64, np.zeros((5, 3)), None)  # type: ignore[arg-type]
+    assert len(got) == 16 and built == [k / 8 for k in range(16)]
+    with pytest.raises(ValueError, match="rate_hz"):
+        ViewFeed(got.append, rate_hz=0.0)

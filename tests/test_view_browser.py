@@ -1,0 +1,138 @@
+"""The live view in a real browser (headless Chromium through chromium-driver and selenium): while
+``formation demo --view`` flies scenario 1, the page loads, shows the scenario's 5 vehicles, obstacles and
+waypoints, reports positions that change and agree with the ground station's run directory at matching
+times, and its screenshot lands in the demo's report.html; ``formation report RUN --view`` shows the same
+run at a time typed into its slider.
+
+The page's own state is read (``#formation-view-state``, the frame it drew), not pixels. .ci/run installs
+Debian's chromium and chromium-driver; without them these tests skip, saying so on stderr."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from support import browser
+
+from rundir import DEMO_GCS_DIR, REPORT_HTML, VIEW_PNG, load_trajectory
+
+ROOT = Path(__file__).resolve().parents[1]
+FORMATION = str(Path(sys.executable).with_name("formation"))
+BASE_PORT = 34000  # vehicles 34000+i, joystick +100, the page +200 (the demo tests use 33000-33500)
+VIEW_PORT = BASE_PORT + 200
+REPLAY_PORT = BASE_PORT + 201
+TOLERANCE_M = 0.2  # the issue's: page vs run directory at matching times
+
+if not browser.available():
+    msg = (f"CHROMIUM MISSING: {browser.CHROMIUM} / {browser.CHROMEDRIVER} not found, so the live view's "
+           "browser tests DO NOT RUN (apt-get install chromium chromium-driver; .ci/run installs them)")
+    print(msg, file=sys.stderr)
+    pytestmark = pytest.mark.skip(reason=msg)
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    """Fly scenario 1 at speed-up 5 with --view while a browser watches; returns what the page said."""
+    out = tmp_path_factory.mktemp("view") / "run"
+    cmd = [FORMATION, "demo", str(ROOT / "configs" / "scenario1.yaml"), "--speedup", "5", "--run-dir", str(out),
+           "--ports", "base", "--base-port", str(BASE_PORT), "--joystick-port", str(BASE_PORT + 100),
+           "--view", f"127.0.0.1:{VIEW_PORT}", "--quiet"]
+    demo = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    samples: list[dict] = []
+    first = None
+    resources: list[str] = []
+    shot = False
+    try:
+        browser.wait_for_port("127.0.0.1", VIEW_PORT, 90, alive=lambda: demo.poll() is None)
+        with browser.headless_chromium() as driver:
+            driver.get(f"http://127.0.0.1:{VIEW_PORT}/")
+            first = browser.wait_state(driver, lambda s: s.get("t_s") is not None, 60)
+            deadline = time.monotonic() + 150
+            while demo.poll() is None and time.monotonic() < deadline:
+                st = browser.page_state(driver)
+                if st and st.get("clock") == "mission" and st.get("phase") == "engaged" and (
+                        not samples or st["t_s"] != samples[-1]["t_s"]):
+                    samples.append(st)
+                    if not shot and st["t_s"] > 20.0:  # mid-mission, before the demo writes its report
+                        browser.hide_notices(driver)
+                        driver.save_screenshot(str(out / VIEW_PNG))
+                        shot = True
+                time.sleep(0.1)
+            resources = driver.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
+    finally:
+        if demo.poll() is None:
+            demo.send_signal(signal.SIGINT)
+        log, _ = demo.communicate(timeout=60)
+    return {"out": out, "rc": demo.returncode, "log": log, "first": first, "samples": samples, "resources": resources}
+
+
+@pytest.mark.slow
+def test_the_live_page_shows_the_flight_as_the_run_directory_has_it(flown) -> None:
+    assert flown["rc"] == 0, flown["log"][-3000:]
+    first = flown["first"]
+    assert (first["vehicles"], first["obstacles"], first["waypoints"]) == (5, 3, 3)  # scenario1.yaml's
+    assert first["sysids"] == [1, 2, 3, 4, 5]
+    samples = flown["samples"]
+    assert len(samples) >= 10, f"the page drew only {len(samples)} engaged frames"
+    t = np.array([s["t_s"] for s in samples])
+    p = np.array([s["positions_m"] for s in samples])  # (k, 5, 3)
+    assert p.shape[1:] == (5, 3)
+    assert t[-1] - t[0] > 20.0
+    assert float(np.max(np.linalg.norm(p[-1] - p[0], axis=1))) > 5.0  # the formation moved
+    traj = load_trajectory(flown["out"] / DEMO_GCS_DIR / "trajectory.csv", 5)
+    k = np.argmin(np.abs(traj.t_s[None, :] - t[:, None]), axis=1)  # the row logged at the page's time
+    dt = np.abs(traj.t_s[k] - t)
+    assert float(dt.max()) < 1e-3, "the page's times are the run directory's tick times"
+    err = np.linalg.norm(traj.positions_m[k] - p, axis=-1)
+    assert float(err.max()) < TOLERANCE_M, f"page vs trajectory.csv: max {err.max():.3f} m"
+    # the waypoints turn reached as the run says, and nothing was fetched from anywhere (all inline)
+    assert samples[-1]["waypoints_reached"][0] is True
+    assert all(r.startswith(f"http://127.0.0.1:{VIEW_PORT}/") for r in flown["resources"]), flown["resources"]
+
+
+@pytest.mark.slow
+def test_the_screenshot_is_in_the_demos_report(flown) -> None:
+    png = flown["out"] / VIEW_PNG
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    html = (flown["out"] / REPORT_HTML).read_text()
+    assert f'src="{VIEW_PNG}"' in html
+
+
+@pytest.mark.slow
+def test_the_replay_page_shows_the_run_at_a_chosen_time(flown) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    run = flown["out"] / DEMO_GCS_DIR
+    traj = load_trajectory(run / "trajectory.csv", 5)
+    chosen = 30.0
+    proc = subprocess.Popen([FORMATION, "report", str(run), "--view", str(REPLAY_PORT)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        browser.wait_for_port("127.0.0.1", REPLAY_PORT, 60, alive=lambda: proc.poll() is None)
+        with browser.headless_chromium() as driver:
+            driver.get(f"http://127.0.0.1:{REPLAY_PORT}/")
+            st0 = browser.wait_state(driver, lambda s: s.get("t_s") is not None, 60)
+            assert st0["source"] == "replay" and abs(st0["t_s"] - traj.t_s[0]) < 1e-6
+            box = browser.wait_for(lambda: _slider_box(driver, By), 30)
+            box.send_keys(Keys.CONTROL, "a")
+            box.send_keys(f"{chosen}", Keys.ENTER)
+            st = browser.wait_state(driver, lambda s: abs(s["t_s"] - chosen) < 0.06, 30)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        log, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 130, log
+    k = int(np.argmin(np.abs(traj.t_s - st["t_s"])))
+    err = np.linalg.norm(traj.positions_m[k] - np.array(st["positions_m"]), axis=-1)
+    assert float(err.max()) < TOLERANCE_M
+
+
+def _slider_box(driver, by):
+    """The number box beside the replay's time slider (the page's first visible number box)."""
+    boxes = [e for e in driver.find_elements(by.CSS_SELECTOR, "input.mantine-NumberInput-input") if e.is_displayed()]
+    return boxes[0] if boxes else None
