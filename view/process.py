@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
 import signal
 import threading
 import time
@@ -26,9 +27,12 @@ log = logging.getLogger(__name__)
 START_TIMEOUT_S = 60.0  # importing viser and binding in a fresh interpreter: ~2 s; a loaded CI machine: more
 
 
-def _serve(conn: Any, scene: Scene, host: str, port: int, title: str, rate_hz: float) -> None:
+def _serve(conn: Any, scene: Scene, host: str, port: int, title: str, rate_hz: float,
+           cpus: set[int] | None = None) -> None:
     """The child: serve the page, draw what arrives, end when the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the flight's to handle; the pipe's EOF ends us
+    if cpus is not None:  # a child inherits its parent's CPU pinning; the benchmark pins the ground station
+        os.sched_setaffinity(0, cpus)
     from view.server import ViewError, ViewServer
 
     server = ViewServer(scene, host, port, rate_hz=rate_hz, title=title)
@@ -53,11 +57,13 @@ def _serve(conn: Any, scene: Scene, host: str, port: int, title: str, rate_hz: f
 class ViewProcess:
     """``v = ViewProcess(scene, host, port); v.start(); v.offer(frame) ...; v.close()``."""
 
-    def __init__(self, scene: Scene, host: str, port: int, *, title: str = "formation", rate_hz: float = 10.0) -> None:
+    def __init__(self, scene: Scene, host: str, port: int, *, title: str = "formation", rate_hz: float = 10.0,
+                 cpus: set[int] | None = None) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
         self.scene, self.host, self.requested_port, self.title, self.rate_hz = scene, host, port, title, rate_hz
         self.port = port
+        self.cpus = cpus  # the view process's CPUs (None: its parent's)
         self._latest: Frame | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -76,7 +82,8 @@ class ViewProcess:
         ctx = mp.get_context("spawn")  # a fresh interpreter: no copy of the flight's sockets or threads
         mine, theirs = ctx.Pipe(duplex=True)
         self._proc = ctx.Process(target=_serve, name="formation-view",
-                                 args=(theirs, self.scene, self.host, self.requested_port, self.title, self.rate_hz),
+                                 args=(theirs, self.scene, self.host, self.requested_port, self.title, self.rate_hz,
+                                       self.cpus),
                                  daemon=True)
         self._proc.start()
         theirs.close()

@@ -43,6 +43,9 @@ INFLATED_RGB = (250, 170, 60)
 WAYPOINT_RGB = {"reached": (60, 180, 75), "current": (250, 200, 0), "pending": (170, 170, 200)}
 HUMAN_RGB = (200, 0, 200)
 STATE_ELEMENT_ID = "formation-view-state"
+MANY_VEHICLES = 20  # above: followers as one instanced mesh, no per-vehicle labels
+MAX_TRAIL_SEGMENTS = 4000  # trail segments per frame in all (a fleet of 200 keeps 20 samples each)
+MAX_TABLE_ROWS = 20
 PLOT_WINDOW_S = 60.0  # the edge plot shows the last minute (live), or the minute up to the slider (replay)
 
 
@@ -197,8 +200,10 @@ class ViewServer:
             sv.scene.add_label(f"/waypoints/{k}/label", f"w{k + 1}", position=(0.0, 0.0, 0.6))
         self._wp_state = ["pending"] * len(s.waypoints_m)
         self._veh = []
+        self._batch = None
         start = s.waypoints_m[0] if len(s.waypoints_m) else s.workspace_center_m
-        for k, sysid in enumerate(s.sysids):
+        many = s.n_vehicles > MANY_VEHICLES
+        for k, sysid in enumerate(s.sysids if not many else s.sysids[:1]):
             leader = k == 0
             h = sv.scene.add_icosphere(f"/vehicles/{sysid}", radius=s.vehicle_radius_m * (1.3 if leader else 1.0),
                                        color=LEADER_RGB if leader else FOLLOWER_RGB, position=tuple(start),
@@ -207,6 +212,16 @@ class ViewServer:
             # a label of fixed screen size: at the workspace's scale a 0.4 m sphere is a few pixels
             sv.scene.add_label(f"/vehicles/{sysid}/label", f"leader {sysid}" if leader else str(sysid),
                                position=(0.0, 0.0, 0.9))
+        if many:  # the followers as one instanced mesh: one message and one draw call per frame, not n
+            import trimesh
+
+            ball = trimesh.creation.icosphere(subdivisions=1, radius=s.vehicle_radius_m)
+            m = s.n_vehicles - 1
+            self._batch = sv.scene.add_batched_meshes_simple(
+                "/vehicles/followers", np.asarray(ball.vertices, np.float32), np.asarray(ball.faces, np.uint32),
+                batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (m, 1)),
+                batched_positions=np.tile(np.asarray(start, np.float32), (m, 1)), batched_colors=FOLLOWER_RGB,
+                cast_shadow=False, receive_shadow=False)
         n_obs = len(s.obstacle_radii_m)
         self._status = sv.gui.add_markdown(f"**{html.escape(self.title)}**: waiting for the first frame")
         with sv.gui.add_folder("Vehicles"):
@@ -240,7 +255,11 @@ class ViewServer:
                          else np.round(f.human_velocity_m_s, 3).tolist())
             ratio = f.edge_ratio
             state["max_bound_ratio"] = None if ratio is None or not len(ratio) else float(np.max(ratio))
-            for row in f.vehicles:
+            shown = f.vehicles
+            if len(shown) > MAX_TABLE_ROWS:  # the operator's question at scale: which links are worst
+                shown = tuple(sorted(shown, key=lambda r: (-_num(r.link_age_s), -_num(r.packet_loss)))[:MAX_TABLE_ROWS])
+                rows.append(f"<tr><td colspan=5>the {MAX_TABLE_ROWS} oldest links of {len(f.vehicles)}</td></tr>")
+            for row in shown:
                 # nan: the source has no link to measure (the simulator's truth); inf: never heard
                 age = ("-" if math.isnan(row.link_age_s) else f"{row.link_age_s:.2f} s"
                        if math.isfinite(row.link_age_s) else "never")
@@ -275,6 +294,11 @@ class ViewServer:
                 if finite[k]:
                     h.position = tuple(p[k])
                     h.visible = True
+            if self._batch is not None:
+                q = p[1:].astype(np.float32)
+                self._batch.batched_positions = np.where(np.isfinite(q), q, np.float32(np.nan))
+            if len(trail) > MAX_TRAIL_SEGMENTS // max(len(p), 1) + 1:  # a bounded message, whatever the fleet
+                trail = trail[-(MAX_TRAIL_SEGMENTS // max(len(p), 1) + 1):]
             if len(trail) >= 2:
                 seg = np.stack([trail[:-1], trail[1:]], axis=2).reshape(-1, 2, 3)  # (k-1)*n segments
                 seg = seg[np.all(np.isfinite(seg), axis=(1, 2))]
@@ -399,3 +423,8 @@ def _palette(k: int, m: int) -> tuple[int, int, int]:
 
 def _hex(rgb: tuple[int, int, int]) -> str:
     return f"#{rgb[0]:02x}{rgb[1]:02x}{rgb[2]:02x}"
+
+
+def _num(x: float) -> float:
+    """For sorting: nan (not measured) last, inf (never heard) first."""
+    return -1.0 if math.isnan(x) else x

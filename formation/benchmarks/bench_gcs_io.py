@@ -276,23 +276,56 @@ class _Ticker:
             self.next_ms += self.period_ms
 
 
-def _ours(n: int, slot: int, ready, conn, profile: str | None = None) -> None:
+def _ours(n: int, slot: int, ready, conn, profile: str | None = None, view: bool = False) -> None:
     _pin(0)
     if profile is None:
-        asyncio.run(_ours_main(n, slot, ready, conn))
+        asyncio.run(_ours_main(n, slot, ready, conn, view))
         return
     import cProfile
 
     prof = cProfile.Profile()
     prof.enable()
     try:
-        asyncio.run(_ours_main(n, slot, ready, conn))
+        asyncio.run(_ours_main(n, slot, ready, conn, view))
     finally:
         prof.disable()
         prof.dump_stats(profile)
 
 
-async def _ours_main(n: int, slot: int, ready, conn) -> None:
+def _off_gcs_cpus() -> set[int] | None:
+    """The CPUs other than the one :func:`_pin` gives the ground station (None when not pinning). The
+    page's process and the browser run there: on this 2-core machine the ground station has its core, as
+    it would on an operator's machine with a browser open, and what is measured is what the view does to
+    the ground station's process, not a browser starving its core (measured with both on the ground
+    station's core at 200 vehicles: 95 % CPU pressure, ticks up to 1 s late)."""
+    if os.environ.get("BENCH_PIN", "1") == "0":
+        return None
+    try:  # the first CPU of the machine's, as _pin(0) takes it (here maybe from the pinned process itself)
+        rest = set(range(os.cpu_count() or 1)) - {min(os.sched_getaffinity(0))}
+    except (AttributeError, OSError):
+        return None
+    return rest or None
+
+
+def view_port(slot: int) -> int:
+    """The live view's TCP port in trial slot ``slot`` (beside the slot's UDP ports)."""
+    return PORT_BLOCK + 250 * slot + 245
+
+
+def _view_scene(n: int, ctrl):
+    """The page of ``--view`` for the benchmark's formation: its graph, one waypoint, no obstacles."""
+    from view.scene import Scene
+
+    p = _formation(n)
+    c = p.mean(axis=0)
+    return Scene(name=f"bench {n}", sysids=tuple(range(1, n + 1)), obstacle_centers_m=np.zeros((0, 3)),
+                 obstacle_radii_m=np.zeros(0), inflation_m=1.0, workspace_center_m=c,
+                 workspace_radius_m=float(np.max(np.linalg.norm(p - c, axis=1))) + 10.0, floor_z_m=0.0,
+                 waypoints_m=c[None, :] + [0.0, 0.0, 5.0], waypoint_tolerance_m=1.0,
+                 edge_i=np.asarray(ctrl.spec.edge_i), edge_j=np.asarray(ctrl.spec.edge_j), vehicle_radius_m=0.4)
+
+
+async def _ours_main(n: int, slot: int, ready, conn, view: bool = False) -> None:
     from control.frames import world_to_heading_frd
     from gcs.adapters import SETPOINT_MSG_ID, ArduPilot, velocity_payloads
     from gcs.commands import Commander
@@ -312,6 +345,19 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
     vs: list = []
     human_u = np.zeros(3)
     dt = 1.0 / LOOP_HZ
+    feed = page = shim = None
+    if view:  # `formation gcs --view`: the page's process, fed by the ground station's own feed code
+        from gcs.supervisor import Decision
+        from gcs.view_feed import ViewFeed
+        from view.process import ViewProcess
+
+        page = ViewProcess(_view_scene(n, ctrl), "127.0.0.1", view_port(slot), title=f"bench {n}",
+                           cpus=_off_gcs_cpus())
+        page.start()
+        feed = ViewFeed(page.offer)
+        shim = types.SimpleNamespace(t_engage=None, abort=None, supervisor=types.SimpleNamespace(last=Decision()),
+                                     vehicles=vs, adapters=adapters, human=None,
+                                     phase=types.SimpleNamespace(value="engaged"), waypoints_reached=[None])
 
     def step() -> bool:  # Mission._tick, formation mode
         p = fleet_positions(vs, dt)
@@ -324,6 +370,8 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
         t = time.perf_counter()
         send_payload_rows(links, SETPOINT_MSG_ID, payloads, sysids)
         send_s.append(time.perf_counter() - t)
+        if feed is not None:  # as Mission._tick: the snapshot hook after the setpoints
+            feed.offer(shim, vs[0].clock.now_s(), p, out)
         return True
 
     ticker = _Ticker(n, step)
@@ -359,7 +407,11 @@ async def _ours_main(n: int, slot: int, ready, conn) -> None:
         received[v.sysid - 1] = v.link.rx_messages
     stop_listening()
     station.close()
-    conn.send({"received": received, "ticks": ticker.ticks, "partial_ticks": ticker.partial,
+    frames_sent = page.sent if page is not None else None
+    if page is not None:
+        page.close()
+    conn.send({"received": received, "view_frames_sent": frames_sent, "ticks": ticker.ticks,
+               "partial_ticks": ticker.partial,
                "step_s": ticker.step_s, "send_s": send_s, "cpu_fraction": cpu, "cpu_s": cpu_s, "sys_s": sys_s,
                "kernel_drops": drops,
                "handler_errors": sum(link.handler_errors for link in station.links)})
@@ -711,8 +763,52 @@ def print_breakdown(r: dict) -> None:
 _slot_counter = 0
 
 
+def _attach_browser(url: str):
+    """One headless Chromium on the page (tests/support's flags; the machine's network is closed), or None
+    when chromium, chromium-driver or selenium is missing."""
+    import shutil
+    import tempfile
+
+    chromium, driver_exe = shutil.which("chromium"), shutil.which("chromedriver")
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.options import Options
+        from selenium.webdriver.chrome.service import Service
+    except ImportError:
+        return None
+    if not chromium or not driver_exe:
+        return None
+    opts = Options()
+    opts.binary_location = chromium
+    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--window-size=1400,850", f"--user-data-dir={tempfile.mkdtemp(prefix='bench-chromium-')}"):
+        opts.add_argument(flag)
+    cpus = _off_gcs_cpus()
+    before = os.sched_getaffinity(0) if cpus is not None else None
+    try:
+        if cpus is not None:
+            os.sched_setaffinity(0, cpus)  # chromedriver and chromium inherit it
+        d = webdriver.Chrome(options=opts, service=Service(driver_exe))
+    finally:
+        if before is not None:
+            os.sched_setaffinity(0, before)
+    d.get(url)
+    return d
+
+
+def _page_frames(driver) -> int | None:
+    """How many frames the page drew (its ``#formation-view-state``), None when it shows none."""
+    import json
+
+    raw = driver.execute_script("const e = document.getElementById('formation-view-state'); "
+                                "return e ? e.dataset.state : null;")
+    return int(json.loads(raw)["drawn"]) if raw else None
+
+
 def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = None, pyspy: str | None = None) -> dict:
-    """Run the ground station ``impl`` ('ours' or 'mavutil') against n vehicles at ``hz`` telemetry."""
+    """Run the ground station ``impl`` ('ours', 'ours+view': with ``--view`` and one browser on the page, or
+    'mavutil') against n vehicles at ``hz`` telemetry."""
     global _slot_counter
     slot = _slot_counter % SLOTS
     _slot_counter += 1
@@ -720,15 +816,21 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
     ready = ctx.Event()
     gcs_parent, gcs_child = ctx.Pipe()
     veh_parent, veh_child = ctx.Pipe()
-    target = _ours if impl == "ours" else _mavutil
-    gcs = ctx.Process(target=target, args=(n, slot, ready, gcs_child, profile), daemon=True)
+    target = _mavutil if impl == "mavutil" else _ours
+    view = impl == "ours+view"
+    gcs = ctx.Process(target=target, args=(n, slot, ready, gcs_child, profile, *((True,) if view else ())),
+                      daemon=not view)  # (a daemonic process may not start the view's process)
+    browser = None
+    page_frames = None
     veh = ctx.Process(target=_vehicles, args=(n, slot, hz, seconds, veh_child), daemon=True)
     gcs.start()
     psi0 = cpu_pressure_us()
     t_psi = time.perf_counter()
     try:
-        if not ready.wait(60):
+        if not ready.wait(90):
             raise RuntimeError(f"{impl} ground station did not start")
+        if view:
+            browser = _attach_browser(f"http://127.0.0.1:{view_port(slot)}/")
         veh.start()
         spy = None
         if pyspy:  # sample the ground station from outside (collapsed stacks, one line per stack)
@@ -740,6 +842,8 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
             raise RuntimeError("vehicle process did not finish")
         v = veh_parent.recv()
         time.sleep(0.05)
+        if browser is not None:
+            page_frames = _page_frames(browser)
         gcs_parent.send("stop")
         if not gcs_parent.poll(60):
             raise RuntimeError(f"{impl} ground station did not report")
@@ -747,6 +851,8 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
         if spy is not None:
             spy.wait(30)
     finally:
+        if browser is not None:
+            browser.quit()
         for p in (veh, gcs):
             p.join(5)
             if p.is_alive():
@@ -774,6 +880,9 @@ def trial(impl: str, n: int, hz: float, seconds: float, profile: str | None = No
             "frame_spread_ms": 1e3 * float(np.median(v["frame_spread_s"])) if v["frame_spread_s"] else None,
             "partial_ticks": g["partial_ticks"],
             "step_ms": 1e3 * float(np.median(g["step_s"])) if g["step_s"] else None,
+            "step_p99_ms": 1e3 * float(np.percentile(g["step_s"], 99)) if g["step_s"] else None,
+            "view_frames_sent": g.get("view_frames_sent"), "browser": browser is not None if view else None,
+            "page_frames": page_frames,
             "send_ms": 1e3 * float(np.median(g["send_s"])) if g.get("send_s") else None,
             "gcs_cpu_fraction": g["cpu_fraction"], "handler_errors": g["handler_errors"],
             "cpu_us_per_msg": 1e6 * g["cpu_s"] / received if received else None,
@@ -793,7 +902,12 @@ def _summary(impl: str, n: int, trials: list[dict], hz: float, seconds: float) -
            "lost": sum(t["lost"] for t in trials), "sent": sum(t["sent"] for t in trials),
            "kernel_drops": sum(max(t["kernel_drops"], 0) for t in trials),
            "partial_ticks": sum(t["partial_ticks"] for t in trials), "ticks": sum(t["ticks"] for t in trials)}
-    for key in ("rate_received", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "step_ms", "send_ms",
+    if impl == "ours+view":
+        row["browser"] = all(t["browser"] for t in trials)
+        row["page_frames"] = [t["page_frames"] for t in trials]
+        row["view_frames_sent"] = [t["view_frames_sent"] for t in trials]
+    for key in ("rate_received", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "step_ms", "step_p99_ms",
+                "send_ms",
                 "gcs_cpu_fraction", "cpu_us_per_msg", "frame_latency_p50_ms", "frame_latency_p99_ms",
                 "frame_spread_ms", "cpu_pressure"):
         row[key], row[key + "_min"], row[key + "_max"] = _spread(trials, key)
@@ -812,6 +926,19 @@ def nominal_pair(n: int, repeats: int, seconds: float, hz: float = LOOP_HZ) -> t
         for impl in trials:
             trials[impl].append(trial(impl, n, hz, seconds))
     return _summary("mavutil", n, trials["mavutil"], hz, seconds), _summary("ours", n, trials["ours"], hz, seconds)
+
+
+def view_pair(n: int, repeats: int, seconds: float, hz: float = LOOP_HZ) -> tuple[dict, dict]:
+    """Our ground station without and with ``--view`` (one browser on the page), trials interleaved."""
+    trials: dict[str, list[dict]] = {"ours": [], "ours+view": []}
+    for _ in range(repeats):
+        for impl in trials:
+            trials[impl].append(trial(impl, n, hz, seconds))
+    plain, view = (_summary(impl, n, trials[impl], hz, seconds) for impl in trials)
+    plain["kind"] = view["kind"] = "view"
+    for key in ("step_p99_ms", "latency_p99_ms"):
+        view[f"ratio_{key}"] = view[key] / plain[key] if plain[key] and view[key] else None
+    return plain, view
 
 
 def sustained(t: dict) -> bool:
@@ -877,6 +1004,7 @@ def run(quick: bool = False, sizes: tuple[int, ...] = (5, 50, 200)) -> list[dict
         ours["ratio_p99"] = (base["latency_p99_ms"] / ours["latency_p99_ms"]
                              if base["latency_p99_ms"] and ours["latency_p99_ms"] else None)
         rows += [base, ours]
+    rows += list(view_pair(sizes[-1], repeats, seconds))
     ramp_sizes = (sizes[-1],) if quick else sizes
     for n in ramp_sizes:
         start = 5000.0
@@ -917,6 +1045,22 @@ def print_table(rows: list[dict]) -> None:
                   f"{_f(r.get('send_ms'), '.2f'):>10} "
                   f"{_f(r['gcs_cpu_fraction'], '.0%'):>5} "
                   f"{_f(r['cpu_us_per_msg'], '.1f'):>10} {_f(r.get('cpu_pressure'), '.0%'):>4} {ratio:>16}")
+    vw = [r for r in rows if r.get("kind") == "view"]
+    if vw:
+        print("Ground station with --view (the page in its own process, fed at <= 10 Hz by the tick) and one "
+              "headless Chromium on it, against the same ground station without; trials interleaved, median "
+              "[min..max]; tick = the control step (law, setpoints, and the view's snapshot hook)")
+        print(f"{'vehicles':>8} {'impl':>10} {'tick ms':>8} {'tick p99 ms':>22} {'latency p99 ms':>22} {'lost':>6} "
+              f"{'psi':>4} {'page frames':>12} {'p99 view/plain':>15}")
+        for r in vw:
+            tp = f"{_f(r['step_p99_ms'])} [{_f(r['step_p99_ms_min'])}..{_f(r['step_p99_ms_max'])}]"
+            lp = f"{_f(r['latency_p99_ms'])} [{_f(r['latency_p99_ms_min'])}..{_f(r['latency_p99_ms_max'])}]"
+            frames = "" if r["impl"] != "ours+view" else (
+                ",".join(str(x) for x in r["page_frames"]) if r.get("browser") else "no browser")
+            ratio = (f"tick {_f(r.get('ratio_step_p99_ms'))}x, latency {_f(r.get('ratio_latency_p99_ms'))}x"
+                     if r["impl"] == "ours+view" else "")
+            print(f"{r['vehicles']:>8} {r['impl']:>10} {_f(r['step_ms']):>8} {tp:>22} {lp:>22} {r['lost']:>6} "
+                  f"{_f(r.get('cpu_pressure'), '.0%'):>4} {frames:>12} {ratio:>15}")
     for r in rows:
         if r.get("kind") == "breakdown":
             print_breakdown(r)
@@ -940,7 +1084,7 @@ def main() -> int:
     ap.add_argument("--vehicles", type=int, default=None, help="one trial of each ground station at this size")
     ap.add_argument("--rate-hz", type=float, default=LOOP_HZ, help="telemetry rate per vehicle for --vehicles")
     ap.add_argument("--duration-s", type=float, default=3.0)
-    ap.add_argument("--impl", choices=("ours", "mavutil", "both"), default="both")
+    ap.add_argument("--impl", choices=("ours", "ours+view", "mavutil", "both"), default="both")
     ap.add_argument("--profile", metavar="FILE", help="cProfile the ground station of --vehicles into FILE.IMPL")
     ap.add_argument("--pyspy", metavar="FILE", help="py-spy the ground station of --vehicles into FILE.IMPL (raw)")
     a = ap.parse_args()
