@@ -210,6 +210,14 @@ def targets(rows: list[dict]) -> list[dict]:
         add("ground station: 200 vehicles at 50 Hz, zero loss", r["lost"] == 0, f"lost {r['lost']} of {r['sent']}")
         add("ground station: 200 vehicles at 50 Hz, p99 < 5 ms", r["latency_p99_ms"] is not None
             and r["latency_p99_ms"] < 5, f"p99 {_fmt(r['latency_p99_ms'], '.2f')} ms")
+    gv = find(area="gcs_io", kind="view", impl="ours+view", vehicles=200)
+    if gv:
+        r = gv[0]
+        ratio = r.get("ratio_step_p99_ms")
+        browser = "" if r.get("browser") else " (no browser found: the page ran without one)"
+        add("ground station: 200 vehicles, tick p99 with --view and one browser within 10 % of without",
+            None if ratio is None else ratio <= 1.10,
+            f"tick p99 {_fmt(r['step_p99_ms'], '.2f')} ms, {_fmt(ratio, '.2f')}x of without{browser}")
     gm = find(area="gcs_io", kind="max_rate", impl="ours", vehicles=200)
     if gm and gm[0].get("ratio_rate") is not None:
         r = gm[0]

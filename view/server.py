@@ -244,7 +244,8 @@ class ViewServer:
                                           scales={"x": {"time": False}})
 
     def _state_html(self, f: Frame | None, n_obs: int) -> str:
-        state: dict[str, Any] = {"drawn": self._drawn, "vehicles": len(self._veh), "obstacles": n_obs,
+        n_drawn = len(self._veh) + (self.scene.n_vehicles - 1 if self._batch is not None else 0)
+        state: dict[str, Any] = {"drawn": self._drawn, "vehicles": n_drawn, "obstacles": n_obs,
                                  "waypoints": len(self.scene.waypoints_m), "sysids": list(self.scene.sysids)}
         rows = []
         if f is not None:
