@@ -132,3 +132,28 @@ def test_the_feed_hands_frames_at_a_bounded_rate() -> None:
     assert len(got) == 16 and built == [k / 8 for k in range(16)]
     with pytest.raises(ValueError, match="rate_hz"):
         ViewFeed(got.append, rate_hz=0.0)
+
+
+def test_the_simulators_feed_hands_the_truth() -> None:
+    """``formation sim --view``: true positions (ENU), each vehicle's mode and armed state, the vehicles'
+    clock; no link figures (the simulator has none to measure: nan, shown as '-')."""
+    import math
+    import types
+
+    from sim.view_feed import TruthFeed
+
+    aps = [types.SimpleNamespace(sysid=i + 1, mode=4, armed=i == 0, mode_name=lambda m: f"MODE{m}") for i in range(3)]
+    server = types.SimpleNamespace(autopilots=aps)
+    now = [0.0]
+    got: list[Frame] = []
+    feed = TruthFeed(got.append, rate_hz=4.0, clock=lambda: now[0])
+    for k in range(16):
+        now[0] = k / 16
+        feed.offer(server, 10.0 + k / 16, np.full((3, 3), float(k)))  # type: ignore[arg-type]
+    assert [f.t_s for f in got] == [10.0, 10.25, 10.5, 10.75]
+    f = got[1]
+    assert f.source == "truth" and f.clock == "vehicle" and f.positions_m[0, 0] == 4.0
+    assert [(r.sysid, r.mode, r.armed) for r in f.vehicles] == [(1, "MODE4", True), (2, "MODE4", False),
+                                                                (3, "MODE4", False)]
+    assert all(math.isnan(r.link_age_s) and math.isnan(r.packet_loss) for r in f.vehicles)
+    assert f.edge_ratio is None

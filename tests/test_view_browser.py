@@ -123,6 +123,14 @@ def test_the_replay_page_shows_the_run_at_a_chosen_time(flown) -> None:
             box.send_keys(Keys.CONTROL, "a")
             box.send_keys(f"{chosen}", Keys.ENTER)
             st = browser.wait_state(driver, lambda s: abs(s["t_s"] - chosen) < 0.06, 30)
+            # play moves the replay on from there; pause holds it
+            _button(driver, By, "play").click()
+            played = browser.wait_state(driver, lambda s: s["t_s"] > chosen + 1.0, 30)
+            _button(driver, By, "pause").click()
+            time.sleep(1.0)
+            held = browser.page_state(driver)["t_s"]
+            time.sleep(1.5)
+            assert browser.page_state(driver)["t_s"] == held and held >= played["t_s"]
     finally:
         proc.send_signal(signal.SIGINT)
         log, _ = proc.communicate(timeout=30)
@@ -136,3 +144,7 @@ def _slider_box(driver, by):
     """The number box beside the replay's time slider (the page's first visible number box)."""
     boxes = [e for e in driver.find_elements(by.CSS_SELECTOR, "input.mantine-NumberInput-input") if e.is_displayed()]
     return boxes[0] if boxes else None
+
+
+def _button(driver, by, text: str):
+    return next(b for b in driver.find_elements(by.TAG_NAME, "button") if b.text.strip() == text and b.is_displayed())

@@ -33,6 +33,9 @@ def _serve(conn: Any, scene: Scene, host: str, port: int, title: str, rate_hz: f
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the flight's to handle; the pipe's EOF ends us
     if cpus is not None:  # a child inherits its parent's CPU pinning; the benchmark pins the ground station
         os.sched_setaffinity(0, cpus)
+    # a connection that closes before its HTTP request (a port probe, a scanner) is logged by websockets as
+    # an ERROR with a traceback: noise in the flight's log, not a fault of the view
+    logging.getLogger("websockets").setLevel(logging.CRITICAL)
     from view.server import ViewError, ViewServer
 
     server = ViewServer(scene, host, port, rate_hz=rate_hz, title=title)
