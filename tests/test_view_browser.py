@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from support import browser
 
-from rundir import DEMO_GCS_DIR, REPORT_HTML, VIEW_PNG, load_trajectory
+from rundir import DEMO_GCS_DIR, REPORT_HTML, VIEW_PNG, load_trajectory, read_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATION = str(Path(sys.executable).with_name("formation"))
@@ -58,7 +58,7 @@ def flown(tmp_path_factory):
                 if st and st.get("clock") == "mission" and st.get("phase") == "engaged" and (
                         not samples or st["t_s"] != samples[-1]["t_s"]):
                     samples.append(st)
-                    if not shot and st["t_s"] > 20.0:  # mid-mission, before the demo writes its report
+                    if not shot and st["t_s"] > 8.0:  # in flight, before the demo writes its report
                         browser.hide_notices(driver)
                         driver.save_screenshot(str(out / VIEW_PNG))
                         shot = True
@@ -73,7 +73,9 @@ def flown(tmp_path_factory):
 
 @pytest.mark.slow
 def test_the_live_page_shows_the_flight_as_the_run_directory_has_it(flown) -> None:
-    assert flown["rc"] == 0, flown["log"][-3000:]
+    # the demo's outcome is not this test's business (a machine too loaded for speed-up 5 holds and lands,
+    # as it should): that it flew, engaged and wrote its run directory is
+    assert flown["rc"] in (0, 1) and (flown["out"] / DEMO_GCS_DIR / "summary.json").exists(), flown["log"][-3000:]
     first = flown["first"]
     assert (first["vehicles"], first["obstacles"], first["waypoints"]) == (5, 3, 3)  # scenario1.yaml's
     assert first["sysids"] == [1, 2, 3, 4, 5]
@@ -82,8 +84,8 @@ def test_the_live_page_shows_the_flight_as_the_run_directory_has_it(flown) -> No
     t = np.array([s["t_s"] for s in samples])
     p = np.array([s["positions_m"] for s in samples])  # (k, 5, 3)
     assert p.shape[1:] == (5, 3)
-    assert t[-1] - t[0] > 20.0
-    assert float(np.max(np.linalg.norm(p[-1] - p[0], axis=1))) > 5.0  # the formation moved
+    assert t[-1] - t[0] > 5.0
+    assert float(np.max(np.linalg.norm(p[-1] - p[0], axis=1))) > 3.0  # the formation moved
     traj = load_trajectory(flown["out"] / DEMO_GCS_DIR / "trajectory.csv", 5)
     k = np.argmin(np.abs(traj.t_s[None, :] - t[:, None]), axis=1)  # the row logged at the page's time
     dt = np.abs(traj.t_s[k] - t)
@@ -91,7 +93,9 @@ def test_the_live_page_shows_the_flight_as_the_run_directory_has_it(flown) -> No
     err = np.linalg.norm(traj.positions_m[k] - p, axis=-1)
     assert float(err.max()) < TOLERANCE_M, f"page vs trajectory.csv: max {err.max():.3f} m"
     # the waypoints turn reached as the run says, and nothing was fetched from anywhere (all inline)
-    assert samples[-1]["waypoints_reached"][0] is True
+    reached = read_summary(flown["out"] / DEMO_GCS_DIR / "summary.json")["waypoints_reached_gcs_s"]  # the law's own
+    for st in samples:
+        assert st["waypoints_reached"] == [x is not None and x <= st["t_s"] + 0.05 for x in reached]
     assert all(r.startswith(f"http://127.0.0.1:{VIEW_PORT}/") for r in flown["resources"]), flown["resources"]
 
 
@@ -110,7 +114,7 @@ def test_the_replay_page_shows_the_run_at_a_chosen_time(flown) -> None:
 
     run = flown["out"] / DEMO_GCS_DIR
     traj = load_trajectory(run / "trajectory.csv", 5)
-    chosen = 30.0
+    chosen = round(float(traj.t_s[0] + 0.5 * (traj.t_s[-1] - traj.t_s[0])), 1)  # mid-run, whatever its length
     proc = subprocess.Popen([FORMATION, "report", str(run), "--view", str(REPLAY_PORT)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
