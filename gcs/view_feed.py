@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 FrameSink = Callable[[Frame], None]
 
 DEFAULT_RATE_HZ = 10.0
+ROWS_PER_FRAME = 20  # vehicle-table rows rebuilt per frame (the rest are the previous frames')
 
 
 class ViewFeed:
@@ -38,6 +39,8 @@ class ViewFeed:
         self.clock = clock
         self._next = -math.inf
         self.frames = 0
+        self._table: list[VehicleRow] = []
+        self._cursor = 0
 
     def offer(self, mission: Mission, t: float, p: np.ndarray, out: ControlOutput | None) -> None:
         now = self.clock()
@@ -47,8 +50,24 @@ class ViewFeed:
         self.sink(self.frame(mission, t, p, out))
         self.frames += 1
 
-    @staticmethod
-    def frame(mission: Mission, t: float, p: np.ndarray, out: ControlOutput | None) -> Frame:
+    def _rows(self, mission: Mission) -> tuple[VehicleRow, ...]:
+        """The vehicle table, ROWS_PER_FRAME vehicles refreshed per frame in turn (all of them up to that
+        many): its cost in the tick stays bounded whatever the fleet (a row is ~2 us; 200 of them every
+        frame added 0.5 ms to one tick in five); at 200 vehicles and 10 Hz each row is at most 1 s old."""
+        vs, ads = mission.vehicles, mission.adapters
+        n = min(len(vs), len(ads))
+        if len(self._table) != n:
+            self._table = [VehicleRow(v.sysid, "?", False, math.inf, 0.0) for v in vs[:n]]
+            self._cursor = 0
+        for _ in range(min(n, ROWS_PER_FRAME)):
+            k = self._cursor
+            v, a = vs[k], ads[k]
+            self._table[k] = VehicleRow(v.sysid, a.mode_name(v), bool(v.armed), float(v.link_age_s()),
+                                        float(v.recent_loss))
+            self._cursor = (k + 1) % n
+        return tuple(self._table)
+
+    def frame(self, mission: Mission, t: float, p: np.ndarray, out: ControlOutput | None) -> Frame:
         """A copy of this tick for the page (in mission time once engaged, vehicle time before)."""
         engaged = mission.t_engage is not None
         abort = mission.abort
@@ -58,8 +77,7 @@ class ViewFeed:
             level, reasons = abort.level.name, (abort.reason,)
         else:
             level, reasons = last.level.name, tuple(last.reasons)
-        rows = tuple(VehicleRow(v.sysid, a.mode_name(v), bool(v.armed), float(v.link_age_s()), float(v.recent_loss))
-                     for v, a in zip(mission.vehicles, mission.adapters, strict=False))
+        rows = self._rows(mission)
         u = r = None
         if out is not None:
             r = float(out.human_weight)
