@@ -157,3 +157,10 @@ def test_the_simulators_feed_hands_the_truth() -> None:
                                                                 (3, "MODE4", False)]
     assert all(math.isnan(r.link_age_s) and math.isnan(r.packet_loss) for r in f.vehicles)
     assert f.edge_ratio is None
+
+
+def test_edges_are_coloured_by_their_bound_ratio() -> None:
+    from view.server import ratio_rgb_array
+
+    rgb = ratio_rgb_array(np.array([0.0, 0.5, 1.0, 2.0, np.nan]))
+    assert rgb.tolist() == [[0, 255, 40], [255, 255, 40], [255, 0, 40], [255, 0, 40], [150, 150, 150]]

@@ -12,6 +12,8 @@ from rundir import COMMANDS, EDGES, SUMMARY_JSON, TRAJECTORY, RunDataError, load
 from view.frame import Frame
 from view.scene import Scene
 
+MAX_PLOT_EDGES = 40  # view.server's (not imported from there: that module loads the page's machinery)
+
 
 def _times(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct times (sorted as written) and each row's index into them."""
@@ -95,4 +97,7 @@ class Replay:
         a, b = self._at(self.edge_t, t_s - window_s), self._at(self.edge_t, t_s) + 1
         t = self.edge_t[a:b]
         up, lo = self.edge_up[a:b], self.edge_lo[a:b]
-        return (t, *self.edge_e[a:b].T, up.max(axis=1), -lo.max(axis=1), up.min(axis=1), -lo.min(axis=1))
+        e = self.edge_e[a:b]
+        if e.shape[1] > MAX_PLOT_EDGES:  # as the live page: the envelope of many edges
+            e = np.stack([e.max(axis=1), e.min(axis=1)], axis=1)
+        return (t, *e.T, up.max(axis=1), -lo.max(axis=1), up.min(axis=1), -lo.min(axis=1))

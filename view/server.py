@@ -46,19 +46,12 @@ STATE_ELEMENT_ID = "formation-view-state"
 MANY_VEHICLES = 20  # above: followers as one instanced mesh, no per-vehicle labels
 MAX_TRAIL_SEGMENTS = 4000  # trail segments per frame in all (a fleet of 200 keeps 20 samples each)
 MAX_TABLE_ROWS = 20
+MAX_PLOT_EDGES = 40  # more edges: the plot shows their envelope (max and min error) against the bounds
 PLOT_WINDOW_S = 60.0  # the edge plot shows the last minute (live), or the minute up to the slider (replay)
 
 
 class ViewError(RuntimeError):
     """The view could not start (port taken, viser missing)."""
-
-
-def ratio_rgb(ratio: float) -> tuple[int, int, int]:
-    """Green (0: on d*) through yellow to red (1: on the bound); grey where unknown."""
-    if not math.isfinite(ratio):
-        return (150, 150, 150)
-    r = min(max(ratio, 0.0), 1.0)
-    return (int(255 * min(1.0, 2 * r)), int(255 * min(1.0, 2 * (1 - r))), 40)
 
 
 class ViewServer:
@@ -229,9 +222,13 @@ class ViewServer:
         with sv.gui.add_folder("Edge errors and bounds"):
             m = len(s.edge_i)
             series: list[dict[str, Any]] = [{"label": "t (s)"}]
-            for e in range(m):
-                series.append({"label": f"e{s.sysids[s.edge_i[e]]}-{s.sysids[s.edge_j[e]]}",
-                               "stroke": _hex(_palette(e, m)), "width": 1.5})
+            if m <= MAX_PLOT_EDGES:
+                for e in range(m):
+                    series.append({"label": f"e{s.sysids[s.edge_i[e]]}-{s.sysids[s.edge_j[e]]}",
+                                   "stroke": _hex(_palette(e, m)), "width": 1.5})
+            else:  # hundreds of curves are unreadable and megabytes a second: their envelope instead
+                series += [{"label": f"max e of {m} edges", "stroke": "#36c", "width": 1.5},
+                           {"label": f"min e of {m} edges", "stroke": "#3a3", "width": 1.5}]
             series += [{"label": "rho_up (max)", "stroke": "#d00", "dash": (6, 4), "width": 1.5},
                        {"label": "-rho_low (max)", "stroke": "#d00", "dash": (6, 4), "width": 1.5},
                        {"label": "rho_up (min)", "stroke": "#f80", "dash": (2, 3), "width": 1},
@@ -312,7 +309,7 @@ class ViewServer:
             if np.any(ok):
                 pts = np.stack([p[i], p[j]], axis=1)[ok].astype(np.float32)
                 rs = ratio[ok] if ratio is not None else np.full(int(ok.sum()), np.nan)
-                cols = np.array([ratio_rgb(float(r)) for r in rs], dtype=np.uint8)
+                cols = ratio_rgb_array(rs)
                 sv.scene.add_line_segments("/edges", pts, colors=np.repeat(cols[:, None, :], 2, axis=1),
                                            thickness=0.06)
             if f.human_velocity_m_s is not None and finite[0]:
@@ -357,7 +354,9 @@ class ViewServer:
             if not data:
                 return
         else:
-            row = np.concatenate([np.asarray(e, float), [np.max(up), -np.max(lo), np.min(up), -np.min(lo)]])
+            ev = np.asarray(e, float)
+            ev = ev if len(ev) <= MAX_PLOT_EDGES else np.array([ev.max(), ev.min()])
+            row = np.concatenate([ev, [np.max(up), -np.max(lo), np.min(up), -np.min(lo)]])
             self._plot_hist.append((f.t_s, row))
             while self._plot_hist and (self._plot_hist[0][0] < f.t_s - PLOT_WINDOW_S
                                        or self._plot_hist[0][0] > f.t_s):
@@ -413,6 +412,17 @@ class ViewServer:
                 self._playing.clear()
             self._slider.value = t  # its on_update draws
             self._stop.wait(period)
+
+
+def ratio_rgb_array(ratio: np.ndarray) -> np.ndarray:
+    """Each edge's colour, (m, 3) uint8: green (0: on d*) through yellow to red (1: on the bound and
+    beyond); grey where unknown."""
+    r = np.asarray(ratio, dtype=float)
+    known = np.isfinite(r)
+    c = np.clip(np.where(known, r, 0.0), 0.0, 1.0)
+    out = np.stack([255 * np.minimum(1.0, 2 * c), 255 * np.minimum(1.0, 2 * (1 - c)), np.full_like(c, 40.0)], axis=1)
+    out[~known] = 150.0
+    return out.astype(np.uint8)
 
 
 def _palette(k: int, m: int) -> tuple[int, int, int]:
