@@ -136,9 +136,9 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     port_args = ["--ports", layout] + (["--base-port", str(base_port)] if base_port is not None else [])
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts
-    if view is not None:
-        from view.address import check_view_binding, parse_view_address
+    from view.address import check_view_binding, parse_view_address
 
+    if view is not None:
         check_view_binding(parse_view_address(view)[0], expose=False)  # a ViewAddressError is a ValueError
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} already holds files: give a new or empty --run-dir directory (nothing is overwritten)")
@@ -176,6 +176,10 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
             gcs_args += ["--vehicle", url]
         gcs = subprocess.Popen(gcs_args, stdout=gcs_log, stderr=subprocess.STDOUT, env=env)
         procs.append(("ground station", gcs))
+        if view is not None and progress:
+            host, port = parse_view_address(view)
+            print(f"formation demo: the ground station serves the live view on http://{host}:{port}/ (read-only)",
+                  file=sys.stderr, flush=True)
         t0 = time.monotonic()
         last_line = ""
         while gcs.poll() is None:
