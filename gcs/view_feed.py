@@ -8,6 +8,7 @@ the same mission time, so the page and the run directory agree at matching times
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -22,6 +23,7 @@ if TYPE_CHECKING:
     from gcs.mission import Mission
 
 FrameSink = Callable[[Frame], None]
+log = logging.getLogger(__name__)
 
 DEFAULT_RATE_HZ = 10.0
 ROWS_PER_FRAME = 20  # vehicle-table rows rebuilt per frame (the rest are the previous frames')
@@ -47,7 +49,13 @@ class ViewFeed:
         if now < self._next:
             return
         self._next = now + self.period_s
-        self.sink(self.frame(mission, t, p, out))
+        try:
+            self.sink(self.frame(mission, t, p, out))
+        except Exception:  # a fault of the view must not become a fault of the tick (which would hold)
+            log.exception("view: building or handing a frame failed; the view stops updating")
+            self.period_s = math.inf
+            self._next = math.inf
+            return
         self.frames += 1
 
     def _rows(self, mission: Mission) -> tuple[VehicleRow, ...]:

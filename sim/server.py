@@ -618,7 +618,7 @@ class SimServer:
             self._send(i)
         self._check_contacts(t)
         if self.view_feed is not None:
-            self.view_feed.offer(self, t, ned_to_enu(pos))
+            self.view_feed.offer(self, t, pos)
         if self._truth is not None and t + 1e-9 >= self._next_log_t:
             enu = ned_to_enu(pos) + 0.0  # + 0.0 turns -0.0 into 0.0 for the CSV
             self._truth.positions(t, enu.tolist())

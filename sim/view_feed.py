@@ -4,6 +4,7 @@ physics chunk. It knows no edges or bounds (those are the ground station's), so 
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -11,12 +12,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mavio.geo import ned_to_enu
 from view.frame import Frame, VehicleRow
 
 if TYPE_CHECKING:
     from sim.server import SimServer
 
 DEFAULT_RATE_HZ = 10.0
+log = logging.getLogger(__name__)
 
 
 class TruthFeed:
@@ -27,12 +30,20 @@ class TruthFeed:
         self.sink, self.period_s, self.clock = sink, 1.0 / rate_hz, clock
         self._next = -math.inf
 
-    def offer(self, server: SimServer, t_s: float, pos_enu: np.ndarray) -> None:
+    def offer(self, server: SimServer, t_s: float, pos_ned: np.ndarray) -> None:
         now = self.clock()
         if now < self._next:
             return
         self._next = now + self.period_s
+        try:
+            self.sink(self._frame(server, t_s, pos_ned))
+        except Exception:  # a fault of the view must not stop the simulator
+            log.exception("view: building or handing a frame failed; the view stops updating")
+            self._next = math.inf
+
+    @staticmethod
+    def _frame(server: SimServer, t_s: float, pos_ned: np.ndarray) -> Frame:
         rows = tuple(VehicleRow(ap.sysid, ap.mode_name(ap.mode), bool(ap.armed), math.nan, math.nan)
                      for ap in server.autopilots)
-        self.sink(Frame(t_s=float(t_s), positions_m=np.array(pos_enu, dtype=float), clock="vehicle", source="truth",
-                        phase="simulator truth", level="-", vehicles=rows))
+        return Frame(t_s=float(t_s), positions_m=ned_to_enu(np.array(pos_ned, dtype=float)), clock="vehicle",
+                     source="truth", phase="simulator truth", level="-", vehicles=rows)

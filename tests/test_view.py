@@ -149,10 +149,11 @@ def test_the_simulators_feed_hands_the_truth() -> None:
     feed = TruthFeed(got.append, rate_hz=4.0, clock=lambda: now[0])
     for k in range(16):
         now[0] = k / 16
-        feed.offer(server, 10.0 + k / 16, np.full((3, 3), float(k)))  # type: ignore[arg-type]
+        feed.offer(server, 10.0 + k / 16, np.tile([float(k), 2.0 * k, -3.0], (3, 1)))  # type: ignore[arg-type]
     assert [f.t_s for f in got] == [10.0, 10.25, 10.5, 10.75]
     f = got[1]
-    assert f.source == "truth" and f.clock == "vehicle" and f.positions_m[0, 0] == 4.0
+    assert f.source == "truth" and f.clock == "vehicle"
+    assert f.positions_m[0].tolist() == [8.0, 4.0, 3.0]  # NED (north 4, east 8, down -3) -> ENU
     assert [(r.sysid, r.mode, r.armed) for r in f.vehicles] == [(1, "MODE4", True), (2, "MODE4", False),
                                                                 (3, "MODE4", False)]
     assert all(math.isnan(r.link_age_s) and math.isnan(r.packet_loss) for r in f.vehicles)
@@ -164,3 +165,20 @@ def test_edges_are_coloured_by_their_bound_ratio() -> None:
 
     rgb = ratio_rgb_array(np.array([0.0, 0.5, 1.0, 2.0, np.nan]))
     assert rgb.tolist() == [[0, 255, 40], [255, 255, 40], [255, 0, 40], [255, 0, 40], [150, 150, 150]]
+
+
+def test_a_fault_of_the_view_never_reaches_the_tick() -> None:
+    """A sink (or frame) that raises stops the view, once, and the caller's tick goes on."""
+    from gcs.view_feed import ViewFeed
+
+    calls = []
+
+    def broken(f: Frame) -> None:
+        calls.append(f)
+        raise RuntimeError("page gone")
+
+    feed = ViewFeed(broken, rate_hz=100.0, clock=lambda: float(len(calls)))
+    feed.frame = lambda m, t, p, out: Frame(t_s=t, positions_m=p)  # type: ignore[method-assign,assignment]
+    for k in range(5):
+        feed.offer(None, float(k), np.zeros((5, 3)), None)  # type: ignore[arg-type]
+    assert len(calls) == 1 and feed.frames == 0
