@@ -37,19 +37,22 @@ if not browser.available():
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    """Fly scenario 1 at speed-up 5 with --view while a browser watches; returns what the page said."""
+    """Fly scenario 1 at speed-up 4 with --view while a browser watches; returns what the page said."""
     out = tmp_path_factory.mktemp("view") / "run"
-    cmd = [FORMATION, "demo", str(ROOT / "configs" / "scenario1.yaml"), "--speedup", "5", "--run-dir", str(out),
+    cmd = [FORMATION, "demo", str(ROOT / "configs" / "scenario1.yaml"), "--speedup", "4", "--run-dir", str(out),
            "--ports", "base", "--base-port", str(BASE_PORT), "--joystick-port", str(BASE_PORT + 100),
            "--view", f"127.0.0.1:{VIEW_PORT}", "--quiet"]
-    demo = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     samples: list[dict] = []
     first = None
     resources: list[str] = []
     shot = False
-    try:
-        browser.wait_for_port("127.0.0.1", VIEW_PORT, 90, alive=lambda: demo.poll() is None)
-        with browser.headless_chromium() as driver:
+    demo = None
+    # the browser starts before the flight: its own start-up (a second or two of both cores) is not the
+    # view's cost, and on a loaded 2-core machine it can make the flight's ticks late (a hold, as it should)
+    with browser.headless_chromium() as driver:
+        try:
+            demo = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            browser.wait_for_port("127.0.0.1", VIEW_PORT, 90, alive=lambda: demo.poll() is None)
             driver.get(f"http://127.0.0.1:{VIEW_PORT}/")
             first = browser.wait_state(driver, lambda s: s.get("t_s") is not None, 60)
             deadline = time.monotonic() + 150
@@ -64,10 +67,12 @@ def flown(tmp_path_factory):
                         shot = True
                 time.sleep(0.1)
             resources = driver.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
-    finally:
-        if demo.poll() is None:
-            demo.send_signal(signal.SIGINT)
-        log, _ = demo.communicate(timeout=60)
+        finally:
+            log = ""
+            if demo is not None:
+                if demo.poll() is None:
+                    demo.send_signal(signal.SIGINT)
+                log, _ = demo.communicate(timeout=60)
     return {"out": out, "rc": demo.returncode, "log": log, "first": first, "samples": samples, "resources": resources}
 
 
@@ -80,7 +85,7 @@ def test_the_live_page_shows_the_flight_as_the_run_directory_has_it(flown) -> No
     assert (first["vehicles"], first["obstacles"], first["waypoints"]) == (5, 3, 3)  # scenario1.yaml's
     assert first["sysids"] == [1, 2, 3, 4, 5]
     samples = flown["samples"]
-    assert len(samples) >= 10, f"the page drew only {len(samples)} engaged frames"
+    assert len(samples) >= 10, f"the page drew only {len(samples)} engaged frames: {flown['log'][-2000:]}"
     t = np.array([s["t_s"] for s in samples])
     p = np.array([s["positions_m"] for s in samples])  # (k, 5, 3)
     assert p.shape[1:] == (5, 3)
