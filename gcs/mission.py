@@ -62,6 +62,7 @@ from gcs.station import GroundStation, StartupError
 from gcs.status import StatusLine
 from gcs.supervisor import LATE_POSITION_S, Level, Supervisor, VehicleHealth
 from gcs.vehicle import MAV_LANDED_STATE_ON_GROUND, VehicleState, fleet_positions, fleet_yaws
+from gcs.view_feed import ViewFeed
 from rundir import (
     SEGMENTS_JSON,
     SUMMARY_JSON,
@@ -1196,6 +1197,7 @@ class Mission:
                                         "this machine cannot sustain?) and its commands would fly late")
 
     _streamed_last_tick = False
+    view_feed: ViewFeed | None = None  # --view: the tick hands the page a snapshot (gcs/view_feed.py)
 
     def _tick(self, t: float, dt: float) -> None:
         vs = self.vehicles
@@ -1280,6 +1282,8 @@ class Mission:
             self._supervise(p, out)
         elif mode in ("hold", "move") and (self.abort is not None or self.recovering):
             self._watch_faulty()
+        if self.view_feed is not None:
+            self.view_feed.offer(self, t, p, out)
 
     TRACK_WINDOW_S = 1.0  # a vehicle follows its command if it matches any command of this last window
 

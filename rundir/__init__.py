@@ -60,6 +60,7 @@ from rundir.schema import (
     SUMMARY_JSON,
     TELEMETRY_TLOG,
     TRAJECTORY,
+    VIEW_PNG,
     CsvFile,
 )
 from rundir.tlog import TlogWriter
@@ -80,8 +81,8 @@ __all__ = [
     "EVENTS_JSONL", "EVENTS_LOG", "EVENT_FIELDS", "FINAL_WINDOW_S", "FigureSpec", "HUMAN_PNG",
     "LEADER_VS_CENTROID_PNG", "PATHS_3D_PNG", "REPORT_HTML", "RunDataError", "RunDirWriter", "SCENARIO_YAML",
     "SEGMENTS_JSON", "SNAPSHOTS_PNG", "SUMMARY_JSON", "TELEMETRY_TLOG", "TRAJECTORY", "TlogWriter", "Trajectory",
-    "TruthLogWriter", "edge_series", "flying_mask", "has_data_row", "load_trajectory", "read_csv", "read_edges",
-    "read_events", "read_segments", "read_summary", "segment_edge_rows", "summarize", "summarize_segments",
-    "validate_segments", "waypoint_times", "write_commands_csv", "write_edge_rows_csv", "write_edges_csv",
-    "write_segments", "write_summary", "write_trajectory_csv",
+    "TruthLogWriter", "VIEW_PNG", "edge_series", "flying_mask", "has_data_row", "load_trajectory", "read_csv",
+    "read_edges", "read_events", "read_segments", "read_summary", "segment_edge_rows", "summarize",
+    "summarize_segments", "validate_segments", "waypoint_times", "write_commands_csv", "write_edge_rows_csv",
+    "write_edges_csv", "write_segments", "write_summary", "write_trajectory_csv",
 ]

@@ -246,3 +246,27 @@ def test_in_process_runs_refuse_continue_with_faults_by_name(tmp_path):
     assert make_plan(tmp_path / "s.yaml", [], ["fault:kind=motor,t=10:20"], 2, "mavlink").runs
     assert make_plan(tmp_path / "s.yaml", ["safety.on_vehicle_loss=land_all"], ["fault:kind=motor,t=10:20"], 2,
                      "inprocess").runs
+
+
+def test_the_view_maps_a_replanned_graph_onto_the_scenario_edges():
+    """After a re-plan the law's edges are in its own numbering: the view's frame carries them in the
+    scenario's edge order through Mission.active, an edge no longer flown as NaN."""
+    from types import SimpleNamespace
+
+    from gcs.view_feed import ViewFeed
+
+    # vehicle 2 lost: the K4 over [0, 1, 3, 4], numbered 0..3
+    active = [0, 1, 3, 4]
+    ei, ej = np.array([1, 2, 3, 1, 1, 2]), np.array([0, 0, 0, 2, 3, 3])
+    err = np.arange(6, dtype=float) / 10
+    out = SimpleNamespace(edge_i=ei, edge_j=ej, error_m=err, rho_low_m=err + 1, rho_up_m=err + 2)
+    m = SimpleNamespace(active=active, vehicles=[0] * 5, scenario=SC)
+    e, lo, up = ViewFeed._scene_edges(m, out)
+    scene = [(x.i, x.j) for x in SC.formation.edges]
+    assert len(e) == len(scene) == 10
+    for k, (i, j) in enumerate(scene):
+        if 2 in (i, j):
+            assert np.isnan(e[k]) and np.isnan(up[k])
+        else:
+            f = next(q for q in range(6) if {active[ei[q]], active[ej[q]]} == {i, j})
+            assert e[k] == err[f] and lo[k] == err[f] + 1 and up[k] == err[f] + 2
