@@ -356,7 +356,7 @@ async def _ours_main(n: int, slot: int, ready, conn, view: bool = False) -> None
         page.start()
         feed = ViewFeed(page.offer)
         shim = types.SimpleNamespace(t_engage=None, abort=None, supervisor=types.SimpleNamespace(last=Decision()),
-                                     vehicles=vs, adapters=adapters, human=None,
+                                     vehicles=vs, adapters=adapters, human=None, active=list(range(len(vs))),
                                      phase=types.SimpleNamespace(value="engaged"), waypoints_reached=[None])
 
     def step() -> bool:  # Mission._tick, formation mode
