@@ -55,17 +55,20 @@ def flown(tmp_path_factory):
             browser.wait_for_port("127.0.0.1", VIEW_PORT, 90, alive=lambda: demo.poll() is None)
             driver.get(f"http://127.0.0.1:{VIEW_PORT}/")
             first = browser.wait_state(driver, lambda s: s.get("t_s") is not None, 60)
+            browser.record_states(driver)
             deadline = time.monotonic() + 150
             while demo.poll() is None and time.monotonic() < deadline:
                 st = browser.page_state(driver)
-                if st and st.get("clock") == "mission" and st.get("phase") == "engaged" and (
+                if (not shot and st and st.get("clock") == "mission" and st.get("phase") == "engaged"
+                        and st["t_s"] > 8.0):  # in flight, before the demo writes its report
+                    browser.hide_notices(driver)
+                    driver.save_screenshot(str(out / VIEW_PNG))
+                    shot = True
+                time.sleep(0.1)
+            for st in browser.recorded_states(driver):  # every frame the page drew, kept by the page itself
+                if st.get("clock") == "mission" and st.get("phase") == "engaged" and (
                         not samples or st["t_s"] != samples[-1]["t_s"]):
                     samples.append(st)
-                    if not shot and st["t_s"] > 8.0:  # in flight, before the demo writes its report
-                        browser.hide_notices(driver)
-                        driver.save_screenshot(str(out / VIEW_PNG))
-                        shot = True
-                time.sleep(0.1)
             resources = driver.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
         finally:
             log = ""
@@ -85,9 +88,10 @@ def test_the_live_page_shows_the_flight_as_the_run_directory_has_it(flown) -> No
     assert (first["vehicles"], first["obstacles"], first["waypoints"]) == (5, 3, 3)  # scenario1.yaml's
     assert first["sysids"] == [1, 2, 3, 4, 5]
     samples = flown["samples"]
-    # how many distinct frames the test reads depends on how busy the machine is (each read is a WebDriver
-    # round trip); what it checks does not: several frames, spread over the flight, moving, on the run's ticks
-    assert len(samples) >= 3, f"the test read only {len(samples)} engaged frames: {flown['log'][-2000:]}"
+    # every frame the page drew while engaged, recorded by the page itself (browser.record_states); how many
+    # it draws depends on the machine's load (9 beside stress-ng --cpu 1, dozens on a quiet one), what is
+    # checked does not: several frames spread over the flight, moving, each on a tick of the run directory
+    assert len(samples) >= 3, f"the page drew only {len(samples)} engaged frames: {flown['log'][-2000:]}"
     t = np.array([s["t_s"] for s in samples])
     p = np.array([s["positions_m"] for s in samples])  # (k, 5, 3)
     assert p.shape[1:] == (5, 3)

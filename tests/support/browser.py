@@ -59,6 +59,27 @@ def wait_for_port(host: str, port: int, timeout_s: float, alive: Any = None) -> 
     raise TimeoutError(f"nothing served {host}:{port} within {timeout_s} s")
 
 
+RECORD_JS = """
+window.__views = []; window.__lastView = null;
+window.__viewTimer = setInterval(() => {
+  const e = document.getElementById('formation-view-state');
+  const s = e ? e.dataset.state : null;
+  if (s && s !== window.__lastView && window.__views.length < 20000) { window.__lastView = s; window.__views.push(s); }
+}, 20);
+"""
+
+
+def record_states(driver: Any) -> None:
+    """From now on the page itself keeps every frame it draws (a timer in the page reads its own state every
+    20 ms): how many frames the test sees no longer depends on how fast WebDriver round trips are on a
+    loaded machine. :func:`recorded_states` returns them."""
+    driver.execute_script(RECORD_JS)
+
+
+def recorded_states(driver: Any) -> list[dict]:
+    return [json.loads(x) for x in driver.execute_script("return window.__views || []")]
+
+
 def page_state(driver: Any) -> dict | None:
     """The frame the page last drew (``#formation-view-state``), or None before the page has one."""
     raw = driver.execute_script(STATE_JS)
