@@ -19,12 +19,13 @@ import socket
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+# the process helpers formation bench faults flies its runs with
+from formation.bench_faults import _events_t, _stop, _wait_text
 from formation.sweep.spec import Plan, RunSpec
 
 BASE_PORT = 33000
@@ -79,38 +80,6 @@ def port_slot(count: int) -> Iterator[int]:
 def _formation() -> list[str]:
     exe = Path(sys.executable).with_name("formation")
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "formation.cli"]
-
-
-def _wait_text(path: Path, needle: str, timeout_s: float, proc: subprocess.Popen) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists() and needle in path.read_text():
-            return True
-        if proc.poll() is not None:
-            return False
-        time.sleep(0.05)
-    return False
-
-
-def _stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
-    """SIGTERM by PID, SIGKILL after ``timeout_s``."""
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
-def _events_t(text: str, needle: str) -> float | None:
-    """Mission time (s) of the first events.log line containing ``needle`` (as formation bench faults reads it)."""
-    for line in text.splitlines():
-        if needle in line:
-            m = re.search(r" t=([+-][0-9.]+)s ", line)
-            if m:
-                return float(m.group(1))
-    return None
 
 
 def fly_mavlink(plan: Plan, run: RunSpec, ports: Any = None, keep_dir: Path | None = None,
