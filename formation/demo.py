@@ -137,10 +137,9 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
     port_args = ["--ports", layout] + (["--base-port", str(base_port)] if base_port is not None else [])
     scenario = load_scenario(config)
     require_flyable(scenario)  # ScenarioRefused (a ConfigError) before any process starts
-    from view.address import check_view_binding, parse_view_address
+    from view.address import allowed_view_address
 
-    if view is not None:
-        check_view_binding(parse_view_address(view)[0], expose=False)  # a ViewAddressError is a ValueError
+    view_at = None if view is None else allowed_view_address(view, expose=False)  # a ViewAddressError: ValueError
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} already holds files: give a new or empty --run-dir directory (nothing is overwritten)")
     out.mkdir(parents=True, exist_ok=True)
@@ -177,8 +176,8 @@ def run_demo(config: Path, out: Path, *, autopilot: str = "ardupilot", speedup: 
             gcs_args += ["--vehicle", url]
         gcs = subprocess.Popen(gcs_args, stdout=gcs_log, stderr=subprocess.STDOUT, env=env)
         procs.append(("ground station", gcs))
-        if view is not None and progress:
-            host, port = parse_view_address(view)
+        if view_at is not None and progress:
+            host, port = view_at
             print(f"formation demo: the ground station serves the live view on http://{host}:{port}/ (read-only)",
                   file=sys.stderr, flush=True)
         t0 = time.monotonic()
@@ -307,10 +306,10 @@ def run(args: argparse.Namespace) -> int:
         print("formation demo: --speedup must be > 0", file=sys.stderr)
         return 2
     if args.view is not None:
-        from view.address import ViewAddressError, check_view_binding, parse_view_address
+        from view.address import ViewAddressError, allowed_view_address
 
         try:
-            check_view_binding(parse_view_address(args.view)[0], expose=False)
+            allowed_view_address(args.view, expose=False)
         except ViewAddressError as exc:
             print(f"formation demo: {exc} (the demo serves loopback only: run formation gcs --view-expose "
                   "yourself to expose it)", file=sys.stderr)

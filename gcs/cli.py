@@ -147,11 +147,10 @@ def run(args: argparse.Namespace) -> int:
         return ExitCode.USAGE
     view_address = None
     if args.view is not None:
-        from view.address import ViewAddressError, check_view_binding, parse_view_address
+        from view.address import ViewAddressError, allowed_view_address
 
         try:
-            view_address = parse_view_address(args.view)
-            check_view_binding(view_address[0], args.view_expose)
+            view_address = allowed_view_address(args.view, args.view_expose)
         except ViewAddressError as exc:
             print(f"formation gcs: {exc}", file=sys.stderr)
             return ExitCode.USAGE

@@ -221,13 +221,12 @@ def _lockstep_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     from sim.server import SimError
-    from view.address import ViewAddressError, check_view_binding, parse_view_address
+    from view.address import ViewAddressError, allowed_view_address
 
     view_address = None
     if args.view is not None:
         try:
-            view_address = parse_view_address(args.view)
-            check_view_binding(view_address[0], args.view_expose)
+            view_address = allowed_view_address(args.view, args.view_expose)
         except ViewAddressError as exc:
             return _fail(str(exc))
         if args.scenario is None:

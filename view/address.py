@@ -51,3 +51,11 @@ def check_view_binding(host: str, expose: bool, flag: str = "--view-expose") -> 
     if not is_loopback_host(host) and not expose:
         raise ViewAddressError(f"--view {host}: not a loopback address: anyone who can reach it would see every "
                                f"vehicle's position; add {flag} to allow it")
+
+
+def allowed_view_address(text: str, expose: bool) -> tuple[str, int]:
+    """``[HOST:]PORT`` parsed (:func:`parse_view_address`) and checked against the binding rule
+    (:func:`check_view_binding`): what every ``--view`` option does with its value."""
+    host, port = parse_view_address(text)
+    check_view_binding(host, expose)
+    return host, port

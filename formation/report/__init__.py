@@ -122,14 +122,13 @@ def _replay(d: Path, view: str, expose: bool, title: str | None) -> int:
 
     from rundir import SCENARIO_YAML
     from scenario import load_scenario
-    from view.address import ViewAddressError, check_view_binding, parse_view_address
+    from view.address import ViewAddressError, allowed_view_address
     from view.replay import Replay
     from view.scene import scene_from_scenario
     from view.server import ViewError, ViewServer
 
     try:
-        host, port = parse_view_address(view)
-        check_view_binding(host, expose)
+        host, port = allowed_view_address(view, expose)
     except ViewAddressError as exc:
         print(f"formation report: {exc}", file=sys.stderr)
         return 2
