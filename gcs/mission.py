@@ -118,6 +118,7 @@ class ExitCode(enum.IntEnum):
 BRAKE_MAX_S = 3.0  # escort: the others brake for at most this long after a lost vehicle's predicted stop
 BRAKE_DONE_M_S = 0.1  # ... or until every one of them is this slow
 HOVER_SLACK_M = 0.2  # a vehicle holding within this of its clearance target counts as clear of a lost one
+PRESTREAM_MIN_SETPOINTS = 5  # setpoints streamed (ticks) before the switch to OFFBOARD, whatever the duration
 
 
 @dataclass
@@ -510,7 +511,14 @@ class Mission:
         if after:
             pre = max(a.prestream_s for _, a in after)
             self._enter(Phase.OFFBOARD, f"streaming setpoints {pre:g} s before {after[0][1].offboard_mode_name}")
+            ticks0 = self.pacer.ticks if self.pacer is not None else 0
             await self.sleep_vehicle(pre + 0.2)
+            # and at least PRESTREAM_MIN_SETPOINTS of them sent: a busy machine skips late ticks, and an
+            # autopilot refuses OFFBOARD without a stream (seen: 2 setpoints in 1.2 s at speed-up 10, refused)
+            if self.pacer is not None:
+                pacer = self.pacer
+                await wait_until(vs[0], lambda: pacer.ticks - ticks0 >= PRESTREAM_MIN_SETPOINTS, pre + 10.0,
+                                 f"{PRESTREAM_MIN_SETPOINTS} setpoints streamed before the offboard mode")
             await self._all([a.set_offboard(v) for v, a in after])
 
         targets = sc.start_positions()
