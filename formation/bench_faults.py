@@ -14,6 +14,9 @@ Cases (scenario 1; faults at simulated t = ``FAULT_T_S``, while the formation is
   the vehicles stop by their own setpoint timeout, the ground station's timing watchdog holds and lands;
 - ``signed``: signing on (``formation keygen``, ``sim/gcs --key``), an intruder sends unsigned and
   wrongly signed commands, setpoints and MANUAL_CONTROL.
+
+These cases fly ``safety.on_vehicle_loss: land_all`` (written into the run's scenario copy): they measure
+the hold and the landing.
 - ``continue-*`` (issue 15, flown with ``safety.on_vehicle_loss`` from ``--loss-mode``; faults 20 s after
   ENGAGEMENT, ``formation sim --faults-on-sigusr1``): ``follower-silent``, ``leader-silent``, ``motor``,
   ``mode``, ``two-followers`` (silent 15 s apart), ``follower-then-leader`` (the 7-vehicle case of
@@ -380,7 +383,8 @@ def run_case(case: Case, work: Path, base_port: int, speedup: float = 8.0, seed:
         lockstep = False
     faults = case.faults
     work.mkdir(parents=True, exist_ok=True)
-    sc_path = write_scenario(work / SCENARIO_YAML, faults, scenario, loss_mode if case.loss else None)
+    # the safety issue's cases fly land_all (its figures: hold and land), whatever the scenario's default
+    sc_path = write_scenario(work / SCENARIO_YAML, faults, scenario, loss_mode if case.loss else "land_all")
     sc = load_scenario(sc_path)
     n = sc.vehicles.count
     res = Result(case.name, loss_mode=loss_mode if case.loss else None)

@@ -19,15 +19,20 @@ from typing import Any
 import numpy as np
 
 from formation.metrics import summarize
+from formation.reactions import LAND_TIMEOUT_S, REACTIONS, Continue, ReactionView
 from rundir import (
     COMMANDS,
     EDGES,
     SCENARIO_YAML,
+    SEGMENTS_JSON,
     SUMMARY_JSON,
     TRAJECTORY,
     Trajectory,
+    segment_edge_rows,
     write_commands_csv,
+    write_edge_rows_csv,
     write_edges_csv,
+    write_segments,
     write_summary,
     write_trajectory_csv,
 )
@@ -187,113 +192,6 @@ class Outcome:
     CONTACT = "contact"  # a vehicle touched another, an obstacle, or hit the ground hard
 
 
-# The in-process model of the ground station's default reaction to a lost or faulty vehicle (gcs.mission, the
-# ``land_all`` of safety.on_vehicle_loss): a vehicle we no longer hear may still fly its last setpoint until its own
-# setpoint timeout, so the others fly with it (the escort); then everyone reachable holds for HOLD_BEFORE_LAND_S
-# (gcs.mission.MissionOptions.hold_before_land_s), moves at CLEAR_SPEED_M_S to at least safety.land_clearance_m
-# horizontally from where each lost vehicle stopped (predicted: last seen position + its last command until the
-# timeout + braking at vehicles.brake_accel_m_s2), and lands vertically at LAND_SPEED_M_S. A faulty vehicle we
-# still hear (motor, mode) is landed first. A breach without a lost vehicle: hold, then land.
-HOLD_BEFORE_LAND_S = 3.0
-CLEAR_SPEED_M_S = 1.0  # gcs.mission.MissionOptions.hover_speed_m_s
-CLEAR_TIMEOUT_S = 20.0  # land anyway after this long clearing
-LAND_SPEED_M_S = 0.5
-LAND_TIMEOUT_S = 90.0  # after an abort the run goes on at most this long for the landing
-
-
-@dataclass
-class ReactionView:
-    """What the ground station knows when it reacts (the law's view, not the truth)."""
-
-    t: float
-    seen: np.ndarray  # (n, 3) ENU, newest position of each vehicle the law has
-    last_seen_t: np.ndarray  # (n,) when each was last heard
-    last_command: np.ndarray  # (n, 3) ENU, the last command sent to each vehicle
-    last_setpoint_t: np.ndarray  # (n,) when each last received a setpoint
-    heard: np.ndarray  # (n,) bool: telemetry arrives
-
-
-class LandAll:
-    """``land_all``: escort, hold, clear, land (see above). The seam for other reactions (``continue``: re-plan
-    and fly on): an object with ``start(t, lost, why)``, ``active``, ``lost``, ``reason``, ``name``,
-    ``commands(view) -> (n, 3) ENU velocity commands`` and ``done(landed) -> bool``."""
-
-    name = "land_all"
-
-    def __init__(self, n: int, setpoint_timeout_s: float, land_clearance_m: float, brake_accel_m_s2: float) -> None:
-        self.n = n
-        self.timeout_s = setpoint_timeout_s
-        self.clearance_m = land_clearance_m
-        self.brake = brake_accel_m_s2
-        self.t0: float | None = None
-        self.lost: set[int] = set()
-        self.reason = ""
-        self._escort: tuple[int, np.ndarray, float] | None = None  # (lost vehicle, its velocity, until)
-        self._stops: dict[int, np.ndarray] = {}  # predicted rest position of each unheard lost vehicle
-        self._hold_until: float | None = None
-        self._clear_since: float | None = None
-        self._landing = False
-
-    def start(self, t: float, lost: set[int], reason: str) -> None:
-        if self.t0 is None:
-            self.t0, self.reason = t, reason
-        self.lost |= lost
-
-    @property
-    def active(self) -> bool:
-        return self.t0 is not None
-
-    def commands(self, view: ReactionView) -> np.ndarray:
-        t, v = view.t, np.zeros((self.n, 3))
-        unheard = [i for i in sorted(self.lost) if not view.heard[i]]
-        for i in unheard:  # where an unheard vehicle comes to rest: its last command until its timeout, then brakes
-            if i not in self._stops:
-                vel = view.last_command[i]
-                t_stop = view.last_setpoint_t[i] + self.timeout_s
-                speed = float(np.linalg.norm(vel))
-                brake = vel * (speed / (2.0 * self.brake)) if speed > 0 else np.zeros(3)
-                self._stops[i] = view.seen[i] + vel * max(t_stop - view.last_seen_t[i], 0.0) + brake
-                if self._escort is None and t < t_stop:
-                    self._escort = (i, vel.copy(), t_stop)
-        if self._escort is not None and t < self._escort[2]:  # fly with it until its own timeout stops it
-            v[:] = self._escort[1]
-            return v
-        if self._hold_until is None:
-            self._hold_until = t + HOLD_BEFORE_LAND_S
-        faulty_heard = [i for i in self.lost if view.heard[i]]
-        for i in faulty_heard:  # a vehicle that cannot fly is landed first
-            v[i, 2] = -LAND_SPEED_M_S
-        if t < self._hold_until:
-            return v
-        if not self._landing:
-            if self._clear_since is None:
-                self._clear_since = t
-            clear = True
-            for k in range(self.n):
-                if k in self.lost:
-                    continue
-                for p_stop in self._stops.values():
-                    d = view.seen[k, :2] - p_stop[:2]
-                    dist = float(np.hypot(d[0], d[1]))
-                    if dist < self.clearance_m:
-                        clear = False
-                        away = d / dist if dist > 1e-6 else np.array([1.0, 0.0])
-                        v[k, :2] = CLEAR_SPEED_M_S * away
-            if clear or t - self._clear_since > CLEAR_TIMEOUT_S:
-                self._landing = True
-            else:
-                return v
-        for k in range(self.n):
-            if k not in self.lost or view.heard[k]:
-                v[k] = (0.0, 0.0, -LAND_SPEED_M_S)
-        return v
-
-    def done(self, landed: np.ndarray) -> bool:
-        reachable = [i for i in range(self.n) if i not in self.lost]
-        return self._landing and bool(np.all(landed[reachable]))
-
-
-REACTIONS = {"land_all": LandAll}
 
 
 def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinematic", plots: bool = True,
@@ -308,9 +206,10 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     Scripted faults (``scenario.faults``, times counted from engagement here): ``silent`` (the vehicle's
     links die), ``motor`` (rotor thrust factor), ``mode`` (the vehicle stops following and holds),
     ``gust`` (extra wind). A lost or faulty vehicle, or a bound ratio at ``safety.land_bound_ratio``,
-    starts ``reaction`` (default the scenario's ``safety.on_vehicle_loss``; only ``land_all``,
-    :class:`LandAll`, is modelled in process: a scenario that says ``continue`` and scripts faults is refused
-    by name rather than flown with another reaction)."""
+    starts ``reaction`` (default the scenario's ``safety.on_vehicle_loss``: ``land_all``,
+    :class:`formation.reactions.LandAll`, or ``continue``, :class:`formation.reactions.Continue`: the
+    ground station's re-plan over the remaining vehicles; the run then has segments, written to
+    segments.json, and its figures are the segments', as the ground station's)."""
     from control.fastlaw import fast_controller
     from scenario.adapt import control_spec
 
@@ -323,11 +222,6 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     faults = tuple(scenario.faults)
     if reaction is None:  # the scenario's: safety.on_vehicle_loss
         reaction = scenario.safety.on_vehicle_loss
-        if reaction not in REACTIONS and faults:
-            raise ValueError(f"safety.on_vehicle_loss is {reaction}, but the in-process loop models only "
-                             f"{', '.join(REACTIONS)}: fly the scripted faults with formation demo or formation "
-                             "bench faults (the ground station), or set safety.on_vehicle_loss: land_all")
-        reaction = reaction if reaction in REACTIONS else "land_all"  # no fault: nothing is lost, no reaction
     if reaction not in REACTIONS:
         raise ValueError(f"unknown reaction {reaction!r}; known: {', '.join(REACTIONS)}")
     n = scenario.n_vehicles
@@ -363,7 +257,9 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     piloted = np.zeros(n, dtype=bool)  # a mode fault: a pilot has it, it follows no setpoint
     last_seen_t = np.zeros(n)  # when the law last got each vehicle's position
     last_setpoint_t = np.zeros(n)
-    react = REACTIONS[reaction](n, sf.setpoint_timeout_s, sf.land_clearance_m, scenario.vehicles.brake_accel_m_s2)
+    react = REACTIONS[reaction](scenario)
+    flyon = react if isinstance(react, Continue) else None
+    act: list[int] | None = None  # after a re-plan: the vehicles the formation flies (its rows), else all
     pending = list(faults)
     fault_log: list[dict] = []
     gusts: list[tuple[float, int | None]] = []  # (end time, vehicle) of scripted gusts in force
@@ -380,6 +276,7 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     v_cmd = np.zeros((n, 3))
     last_sent = np.zeros((n, 3))  # the last command each vehicle received (ENU)
     abort_t: float | None = None
+    react_t: float | None = None  # when the reaction first took over (the loss or breach held)
     hard_impact = _hard_impact_m_s()
     human_profile = bool(scenario.human.profile)
     edge_i, edge_j, d_star = ctrl.spec.edge_i, ctrl.spec.edge_j, ctrl.spec.bounds.d_star
@@ -431,13 +328,14 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             seen = np.where(got[:, None], rows, seen)
             last_seen_t[got] = t
         u = human_velocity_at(scenario, t) if human_profile else no_human
-        out = ctrl.step(t, seen, u, dt)
+        out = ctrl.step(t, seen if act is None else seen[act], u, dt)
         ratio = out.max_bound_ratio  # what the law saw (the supervisor acts on it)
         if not react.active:
             if seen is truth:
                 true_ratio, true_violations = ratio, out.violations
             else:  # noise, loss or a silent vehicle: the figures are the truth's, not the law's estimates
-                true_ratio, true_violations = _true_bound_ratio(truth, edge_i, edge_j, d_star, out)
+                true_ratio, true_violations = _true_bound_ratio(truth if act is None else truth[act], edge_i,
+                                                                edge_j, d_star, out)
                 if ratio > est_ratio_max:
                     est_ratio_max = ratio
             if true_ratio > log.step_ratio_max:
@@ -448,7 +346,8 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
         if k % log_every == 0:
             log.t.append(t)
             log.positions.append(truth.copy())
-            log.commands.append(out.velocity_enu.copy())
+            log.commands.append(out.velocity_enu.copy() if act is None or flyon is None
+                                else flyon.formation_commands(out.velocity_enu))  # scenario order, every vehicle
             log.human_u.append(u.copy())
             log.human_r.append(out.human_weight)
             log.edge_dist.append(out.distance_m)
@@ -475,15 +374,24 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
                 tilt = np.degrees(np.abs(quad.fleet.euler_rad[:, :2])).max(axis=1)
                 lost |= {i for i in range(n) if tilt[i] > sf.max_tilt_deg}
                 err = quad.fleet.vel_ned[:, _SWAP_XY] * [1.0, 1.0, -1.0] - v_cmd
+                # off its command, or spinning while commanded no yaw rate (a weak rotor's yaw torque), as
+                # the ground station's tracking check (gcs.mission._tracking)
                 off = (np.hypot(err[:, 0], err[:, 1]) > sf.tracking_error_xy_m_s) | (
-                    np.abs(err[:, 2]) > sf.tracking_error_z_m_s)
+                    np.abs(err[:, 2]) > sf.tracking_error_z_m_s) | (
+                    np.abs(quad.fleet.rates_frd[:, 2]) > sf.max_yaw_rate_rad_s)
                 tracking_bad = np.where(off & ~held & ~piloted, tracking_bad + sup_every * dt, 0.0)
                 lost |= {i for i in range(n) if tracking_bad[i] > sf.tracking_time_s}
+            lost -= react.gone  # lost before and out of the formation: handled
             if lost:
                 react.start(t, lost, "vehicle(s) " + ", ".join(map(str, sorted(lost))) + " lost or faulty")
         if ratio >= sf.land_bound_ratio and not react.active:
-            react.start(t, set(), f"bound ratio {ratio:.2f} >= land_bound_ratio {sf.land_bound_ratio}")
-        if react.active and abort_t is None:
+            rows = np.flatnonzero(out.bound_ratio >= sf.land_bound_ratio)  # the breaching edges' vehicles
+            about = {int(x) for x in np.concatenate([out.edge_i[rows], out.edge_j[rows]])}
+            react.start(t, set(), f"bound ratio {ratio:.2f} >= land_bound_ratio {sf.land_bound_ratio}",
+                        about if act is None else {act[x] for x in about})
+        if react.active and react_t is None:
+            react_t = t  # the formation is judged up to here (then: the reaction's, or a new segment's)
+        if react.aborted and abort_t is None:
             abort_t = t
             limit_s = max(limit_s, t + LAND_TIMEOUT_S)
         if out.mission_complete and done_at is None and not react.active:
@@ -497,11 +405,30 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
         # -- commands to the vehicles ----------------------------------------------------------
         if react.active:
             v_cmd = react.commands(ReactionView(t, seen, last_seen_t, last_sent, last_setpoint_t,
-                                                t - last_seen_t < 0.5 * sf.stale_telemetry_s))
-        else:
+                                                t - last_seen_t < 0.5 * sf.stale_telemetry_s,
+                                                None if quad is None else quad.fleet.landed,
+                                                out.waypoint_index, out.waypoints_reached_s))
+            resumed = flyon.take_resume() if flyon is not None else None
+            if resumed is not None:  # the re-planned formation flies from the next step, a new t = 0
+                assert flyon is not None
+                ctrl, act = resumed.controller, resumed.vertices
+                edge_i, edge_j, d_star = ctrl.spec.edge_i, ctrl.spec.edge_j, ctrl.spec.bounds.d_star
+                limit_s += flyon.resumed_after_s  # the recovery's time is not the mission's
+                for i in flyon.gone:  # out of the formation: no longer judged for tracking
+                    tracking_bad[i] = 0.0
+        elif act is None:
             v_cmd = out.velocity_enu
-        if quad is not None and (links is not None or any_silent or react.active or (faults and piloted.any())):
+        else:
+            assert flyon is not None
+            v_cmd = flyon.formation_commands(out.velocity_enu)
+        if quad is not None and (links is not None or any_silent or react.active or act is not None
+                                 or (faults and piloted.any())):
             got, rows = links.setpoints(t, v_cmd, silent) if links is not None else (~silent, v_cmd)
+            if flyon is not None:  # a LAND command reaches a vehicle a pilot had (the mode command wins)
+                for i in flyon.landing:
+                    if piloted[i] and got[i]:
+                        piloted[i] = False
+                        held[i] = True  # set to velocity control below, as after its own timeout hold
             got &= ~piloted
             for i in map(int, np.flatnonzero(got & held)):  # a new setpoint ends a vehicle's own timeout hold
                 held[i] = False
@@ -529,11 +456,36 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
         bar.close()
 
     traj = Trajectory(np.array(log.t), np.array(log.positions))
-    summary = summarize(traj, scenario, t_engage_s=0.0, t_end_s=abort_t, source="truth", human_input_s=human_s)
+    summary = summarize(traj, scenario, t_engage_s=0.0, t_end_s=abort_t if flyon is None else react_t,
+                        source="truth", human_input_s=human_s)
     if abort_t is not None:  # the formation was dissolved on purpose after the abort: judged up to it
         summary["mission_complete"] = False
     # the logged samples can miss a peak between them: report the worst over every control step
     summary["max_bound_ratio"] = max(summary["max_bound_ratio"], log.step_ratio_max)
+    segments = None
+    if flyon is not None:
+        # (the ground station's words: "completed", or "land_all: <why>"; out of time it lands too)
+        segments = flyon.segments_doc("completed" if done_at is not None and abort_t is None
+                                      else f"land_all: {react.reason}" if abort_t is not None
+                                      else "land_all: the mission did not complete within "
+                                           f"simulation.max_duration_s ({scenario.simulation.max_duration_s:g} s)")
+        summary["losses"] = flyon.losses
+        summary["flying_at_end"] = [int(i) for i in flyon.vertices]
+        summary["reaction_events"] = flyon.events
+        summary["segments"] = len(flyon.segments)
+        if len(flyon.segments) > 1:
+            # after a re-plan the figures are the segments' (each on its own restarted bounds; waypoints by the
+            # centroid of the vehicles still flying), as the ground station's, not the first graph's
+            from rundir import summarize_segments
+            from scenario.adapt import figure_spec
+
+            by_seg = summarize_segments(traj, figure_spec(scenario), segments, t_engage_s=0.0, t_end_s=abort_t,
+                                        source="truth", contact_distance_m=2 * scenario.vehicles.radius_m)
+            summary.update(by_seg)
+            seg_max = by_seg["max_bound_ratio"]
+            summary["max_bound_ratio"] = max(log.step_ratio_max, seg_max if seg_max is not None else 0.0)
+            if abort_t is not None:
+                summary["mission_complete"] = False
     summary["bound_violations"] = log.violations
     if links is not None or noise_rng is not None or faults:
         summary["max_bound_ratio_estimate"] = est_ratio_max  # the law's own view, with its stale or noisy inputs
@@ -559,7 +511,9 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
         if out_dir is None:
             raise ValueError("write=True needs an out_dir")
         out_dir.mkdir(parents=True, exist_ok=True)
-        _write_csvs(out_dir, scenario, log)
+        _write_csvs(out_dir, scenario, log, segments)
+        if segments is not None:
+            write_segments(out_dir / SEGMENTS_JSON, segments)
         write_summary(out_dir / SUMMARY_JSON, summary)
         if scenario_text is not None:
             (out_dir / SCENARIO_YAML).write_text(scenario_text)
@@ -667,10 +621,17 @@ def _progress(total: float, label: str, enabled: bool):
     return Progress(total, label)
 
 
-def _write_csvs(out: Path, scenario: Scenario, log: RunLog) -> None:
+def _write_csvs(out: Path, scenario: Scenario, log: RunLog, segments: dict[str, Any] | None = None) -> None:
     t = np.array(log.t)
-    write_trajectory_csv(out / TRAJECTORY.name, t, np.array(log.positions))
+    p = np.array(log.positions)
+    write_trajectory_csv(out / TRAJECTORY.name, t, p)
     write_commands_csv(out / COMMANDS.name, t, np.array(log.commands), np.array(log.human_u), np.array(log.human_r))
+    if segments is not None and len(segments["segments"]) > 1:
+        # re-planned: each segment's edges and restarted bounds, from the truth (the segment column marks them)
+        from scenario.adapt import figure_spec
+
+        write_edge_rows_csv(out / EDGES.name, segment_edge_rows(t, p, figure_spec(scenario), segments))
+        return
     i, j, _ = edge_arrays(scenario)
     write_edges_csv(out / EDGES.name, t, i, j, np.array(log.edge_dist), np.array(log.edge_err),
                     np.array(log.rho_low), np.array(log.rho_up))

@@ -347,7 +347,7 @@ def _parse(raw: Any, path: str | Path) -> Scenario:
                     r.integer(sf, "max_late_ticks", "safety", default=3, minimum=1),
                     r.number(sf, "max_tick_late_s", "safety", default=0.25, positive=True),
                     r.number(sf, "land_clearance_m", "safety", default=3.0, positive=True),
-                    r.choice(sf, "on_vehicle_loss", "safety", ("land_all", "continue"), "land_all"),
+                    r.choice(sf, "on_vehicle_loss", "safety", ("land_all", "continue"), "continue"),
                     r.number(sf, "restart_margin_m", "safety", default=0.1, nonneg=True))
     if not safety.max_tilt_deg < 90:
         raise r.fail("safety.max_tilt_deg", f"must be < 90, got {safety.max_tilt_deg}")

@@ -139,7 +139,7 @@ class Safety:
     land_clearance_m: float = 3.0  # before landing, the others hold this far (horizontally) from a lost/faulty one
     # what a lost vehicle (silent, motor loss, mode switch, tilt, degraded link) does to the mission:
     # "land_all" holds and lands every vehicle; "continue" isolates it and re-plans over the rest (gcs.replanning)
-    on_vehicle_loss: str = "land_all"
+    on_vehicle_loss: str = "continue"
     # continue: restarted PPC bounds must contain every current edge error by this much on top of the
     # position uncertainty u (metres), else the re-planned formation does not start (and all land)
     restart_margin_m: float = 0.1

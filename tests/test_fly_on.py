@@ -189,12 +189,12 @@ def test_scenario1_leader_loss_replans_and_restarts_after_the_reshape_move():
 
 def test_scenario_keys_for_flying_on_are_validated(tmp_path):
     text = open("configs/scenario1.yaml").read()
-    assert SC.safety.on_vehicle_loss == "land_all" and SC.formation.successors == ()
-    ok = text.replace("  land_clearance_m: 3.0", "  land_clearance_m: 3.0\n  on_vehicle_loss: continue\n"
+    assert SC.safety.on_vehicle_loss == "continue" and SC.formation.successors == ()  # the defaults
+    ok = text.replace("  land_clearance_m: 3.0", "  land_clearance_m: 3.0\n  on_vehicle_loss: land_all\n"
                       "  restart_margin_m: 0.2").replace("  k_e: 0.05", "  k_e: 0.05\n  successors: [2, 1]")
     (tmp_path / "ok.yaml").write_text(ok)
     sc = load_scenario(tmp_path / "ok.yaml")
-    assert sc.safety.on_vehicle_loss == "continue" and sc.safety.restart_margin_m == 0.2
+    assert sc.safety.on_vehicle_loss == "land_all" and sc.safety.restart_margin_m == 0.2
     assert sc.formation.successors == (2, 1)
     for bad, match in [("  on_vehicle_loss: keep_going", "safety.on_vehicle_loss"),
                        ("  restart_margin_m: -1", "safety.restart_margin_m")]:
@@ -226,26 +226,6 @@ def test_hold_targets_leave_every_obstacle_footprint_before_the_vertical_landing
     assert np.linalg.norm(out[0, :2] - c[:2]) == pytest.approx(r + reach + HOVER_SLACK_M)
     assert out[0, 2] == t[0, 2]  # horizontal only
     np.testing.assert_allclose(out[1:], t[1:])  # beside it, wholly below it, not commanded
-
-
-def test_in_process_runs_refuse_continue_with_faults_by_name(tmp_path):
-    """The in-process loop models only land_all: a continue scenario that loses vehicles is refused, never
-    flown with another reaction (formation simulate and formation sweep --mode inprocess)."""
-    from formation.simulate import run_simulation
-    from formation.sweep.spec import SweepSpecError, make_plan
-
-    text = open("configs/scenario1.yaml").read().replace(
-        "  land_clearance_m: 3.0", "  land_clearance_m: 3.0\n  on_vehicle_loss: continue")
-    (tmp_path / "c.yaml").write_text(text + 'faults:\n  - {"t_s": 5.0, "kind": "silent", "vehicle": 2}\n')
-    with pytest.raises(ValueError, match="on_vehicle_loss is continue.*models only land_all"):
-        run_simulation(load_scenario(tmp_path / "c.yaml"), None, model="quadrotor", plots=False, progress=False,
-                       write=False)
-    (tmp_path / "s.yaml").write_text(text)
-    with pytest.raises(SweepSpecError, match="models only land_all"):
-        make_plan(tmp_path / "s.yaml", [], ["fault:kind=motor,t=10:20"], 2, "inprocess")
-    assert make_plan(tmp_path / "s.yaml", [], ["fault:kind=motor,t=10:20"], 2, "mavlink").runs
-    assert make_plan(tmp_path / "s.yaml", ["safety.on_vehicle_loss=land_all"], ["fault:kind=motor,t=10:20"], 2,
-                     "inprocess").runs
 
 
 def test_the_view_maps_a_replanned_graph_onto_the_scenario_edges():

@@ -227,7 +227,11 @@ def fly_silent(tmp_path: Path, port: int) -> tuple[int, Path]:
     proxy.start()
     urls = [f"udpout:127.0.0.1:{port + k}" for k in range(5)]
     urls[2] = f"udpout:127.0.0.1:{port + 10}"
-    cmd = [FORMATION, "gcs", SCENARIO, "--run-dir", str(tmp_path / "G"), "--joystick", "none", "--lockstep"]
+    # this test pins the hold-and-land reaction (tests/test_gcs_fly_on_e2e.py flies continue, the default)
+    from formation.bench_faults import write_scenario
+
+    land_all = write_scenario(tmp_path / "land_all.yaml", (), Path(SCENARIO), "land_all")
+    cmd = [FORMATION, "gcs", str(land_all), "--run-dir", str(tmp_path / "G"), "--joystick", "none", "--lockstep"]
     for u in urls:
         cmd += ["--vehicle", u]
     gcs = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -34,6 +34,8 @@ def short_scenario(tmp_path: Path, **gcs_overrides) -> object:
     # the fake vehicles share this process's event loop at speed-up 5-10: ticks come late by more than a
     # real flight's budget without anything being at stake here (the watchdog has tests of its own)
     raw.setdefault("safety", {}).update({"max_tick_late_s": 5.0, "max_late_ticks": 1000})
+    # these tests pin the hold-and-land reaction to a lost vehicle (tests/test_gcs_fly_on_e2e.py: continue)
+    raw["safety"]["on_vehicle_loss"] = "land_all"
     path = tmp_path / "short.yaml"
     path.write_text(yaml.safe_dump(raw))
     return parse_scenario(raw, str(path))

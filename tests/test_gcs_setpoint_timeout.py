@@ -33,8 +33,10 @@ def short_scenario(tmp_path: Path, setpoint_timeout_s: float | None = None,
     raw["navigation"]["hold_after_last_s"] = 2.0
     raw["simulation"]["max_duration_s"] = 60.0
     raw.setdefault("gcs", {})["ready_timeout_s"] = 20.0
+    # these tests pin the hold-and-land reaction to a lost vehicle (tests/test_gcs_fly_on_e2e.py: continue)
+    raw.setdefault("safety", {})["on_vehicle_loss"] = "land_all"
     if setpoint_timeout_s is not None:
-        raw.setdefault("safety", {})["setpoint_timeout_s"] = setpoint_timeout_s
+        raw["safety"]["setpoint_timeout_s"] = setpoint_timeout_s
     path = tmp_path / "short.yaml"
     path.write_text(yaml.safe_dump(raw))
     return parse_scenario(raw, str(path))

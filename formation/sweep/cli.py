@@ -30,8 +30,10 @@ that replays each one (--replay re-flies it with its run directory and plots, th
                         in formation/sweep/spec.py); a random follower, rotor
   human:speed=0:1.5,t=10:30,duration=5     one scripted human segment (inprocess only)
 A run is a success when its outcome is 'complete': every waypoint reached, no abort, no contact.
-In-process, a lost or faulty vehicle gets the ground station's default reaction (land_all: hold, then
-land): such a run is 'aborted_safely' unless something touched ('contact')."""
+A lost or faulty vehicle gets the scenario's safety.on_vehicle_loss, in-process as in the ground station:
+continue (the default) re-plans over the rest and flies on (complete when the rest reach every waypoint);
+land_all (--set safety.on_vehicle_loss=land_all) holds and lands: 'aborted_safely' unless something
+touched ('contact')."""
 
 EXAMPLES = (
     ("formation sweep configs/scenario1.yaml --run-dir runs/kE --set formation.k_e=0.02:0.2:10 --seeds 100 "

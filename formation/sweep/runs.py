@@ -50,6 +50,7 @@ def summary_row(summary: dict[str, Any]) -> dict[str, Any]:
         v = summary.get(k)
         out[k] = json.dumps(v) if isinstance(v, list | dict) else v
     out["breaches"] = int(summary.get("bound_violations") or 0)
+    out["replans"] = int(summary.get("replans") or 0)  # re-plans after lost vehicles (on_vehicle_loss continue)
     out["success"] = summary.get("outcome") == "complete"
     return out
 

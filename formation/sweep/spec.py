@@ -350,16 +350,10 @@ def make_plan(config: str | Path, sets: list[str], perturbs: list[str], seeds: i
     for values in grid:  # every grid point through the loader before anything flies
         params = dict(zip(keys, values, strict=True))
         try:
-            sc = parse_scenario(scenario_data(base, params, {}, mode), str(path))
+            parse_scenario(scenario_data(base, params, {}, mode), str(path))
         except ConfigError as exc:
             where = ", ".join(f"{k}={v}" for k, v in params.items())
             raise SweepSpecError(f"--set {where}: {exc.key or 'scenario'}: {exc.problem}") from None
-        if mode == "inprocess" and sc.safety.on_vehicle_loss == "continue" and (
-                "fault" in kinds or sc.faults):
-            where = ", ".join(f"{k}={v}" for k, v in params.items()) or "the scenario"
-            raise SweepSpecError(f"{where}: safety.on_vehicle_loss is continue, but the in-process loop models "
-                                 "only land_all: fly the faults with --mode mavlink (the ground station), or "
-                                 "--set safety.on_vehicle_loss=land_all")
     runs = []
     for g, values in enumerate(grid):
         params = dict(zip(keys, values, strict=True))
