@@ -108,11 +108,13 @@ class ViewFeed:
         else:
             level, reasons = last.level.name, tuple(last.reasons)
         rows = self._rows(mission)
+        active = getattr(mission, "active", None)
+        leader = int(active[0]) if active else 0  # after a lost leader: the elected one
         u = r = None
         if out is not None:
             r = float(out.human_weight)
             if mission.human is not None and mission.vehicles:
-                u = np.array(mission.human.velocity_enu(mission.vehicles[0].yaw_ned_rad), dtype=float)
+                u = np.array(mission.human.velocity_enu(mission.vehicles[leader].yaw_ned_rad), dtype=float)
         edges = None if out is None else self._scene_edges(mission, out)
         return Frame(
             t_s=float(t - mission.t_engage) if engaged and mission.t_engage is not None else float(t),
@@ -122,4 +124,4 @@ class ViewFeed:
             edge_rho_low_m=None if edges is None else edges[1],
             edge_rho_up_m=None if edges is None else edges[2],
             waypoints_reached=tuple(x is not None for x in mission.waypoints_reached),
-            human_velocity_m_s=u, human_weight=r)
+            human_velocity_m_s=u, human_weight=r, leader=leader)

@@ -182,3 +182,34 @@ def test_a_fault_of_the_view_never_reaches_the_tick() -> None:
     for k in range(5):
         feed.offer(None, float(k), np.zeros((5, 3)), None)  # type: ignore[arg-type]
     assert len(calls) == 1 and feed.frames == 0
+
+
+def test_the_replay_of_a_replanned_run_follows_its_segments(tmp_path: Path) -> None:
+    """A run that lost its leader (on_vehicle_loss continue, in process): before the re-plan every edge
+    and vehicle 0 leading; after it the lost vehicle's edges are NaN, the others equal edges.csv's rows
+    of the new segment, and the elected leader leads."""
+    import dataclasses
+
+    from formation.simulate import run_simulation
+    from rundir import read_edges, read_segments
+    from scenario.model import Fault
+    from view.replay import Replay
+
+    sc = dataclasses.replace(load_scenario(SCENARIO), faults=(Fault(20.0, "silent", 0),))
+    run_simulation(sc, tmp_path / "run", model="quadrotor", plots=False, progress=False)
+    scene = scene_from_scenario(sc)
+    rp = Replay(tmp_path / "run", scene)
+    seg = read_segments(tmp_path / "run" / "segments.json")["segments"]
+    assert len(seg) == 2 and seg[1]["leader"] != 0
+    before, after = rp.frame_at(10.0), rp.frame_at(seg[1]["t0_s"] + 5.0)
+    assert before.leader == 0 and after.leader == seg[1]["leader"]
+    assert before.edge_error_m is not None and after.edge_error_m is not None
+    assert np.all(np.isfinite(before.edge_error_m))
+    dropped = (scene.edge_i == 0) | (scene.edge_j == 0)
+    assert np.all(np.isnan(after.edge_error_m[dropped])) and np.all(np.isfinite(after.edge_error_m[~dropped]))
+    e = read_edges(tmp_path / "run" / "edges.csv")
+    at = (e["t_s"] == after.t_s) & (e["segment"] == 1)
+    rows = {(int(i), int(j)): x for i, j, x in zip(e["i"][at], e["j"][at], e["error_m"][at], strict=True)}
+    for k in np.flatnonzero(~dropped):
+        a, b = int(scene.edge_i[k]), int(scene.edge_j[k])
+        assert after.edge_error_m[k] == pytest.approx(rows.get((a, b), rows.get((b, a))))

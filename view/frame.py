@@ -30,7 +30,7 @@ class Frame:
     them (before engagement, the simulator)."""
 
     t_s: float
-    positions_m: np.ndarray  # (n, 3) ENU, leader first
+    positions_m: np.ndarray  # (n, 3) ENU, the scenario's vehicle order (its leader first)
     clock: str = "mission"  # "mission" (t = 0 at engagement) or "vehicle" (the vehicles' own clock)
     source: str = "gcs"  # "gcs" (the ground station's estimates), "truth" (the simulator), "replay"
     phase: str = ""
@@ -44,6 +44,7 @@ class Frame:
     human_velocity_m_s: np.ndarray | None = None  # (3,) ENU, the human's u(t)
     human_weight: float | None = None  # r(p) of eq. 11-13
     trail_m: np.ndarray | None = None  # (k, n, 3) the last positions, oldest first (replay); live: the server's
+    leader: int = 0  # row of positions_m that leads now (another after a lost leader: on_vehicle_loss continue)
 
     @property
     def edge_ratio(self) -> np.ndarray | None:

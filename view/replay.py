@@ -4,11 +4,24 @@ and the waypoint times of ``summary.json``, each at the logged time nearest at o
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from rundir import COMMANDS, EDGES, SUMMARY_JSON, TRAJECTORY, RunDataError, load_trajectory, read_csv, read_summary
+from rundir import (
+    COMMANDS,
+    EDGES,
+    SEGMENTS_JSON,
+    SUMMARY_JSON,
+    TRAJECTORY,
+    RunDataError,
+    load_trajectory,
+    read_csv,
+    read_edges,
+    read_segments,
+    read_summary,
+)
 from view.frame import Frame
 from view.scene import Scene
 
@@ -38,20 +51,12 @@ class Replay:
         dt = float(np.median(np.diff(self.t)))
         self.step_s = max(round(dt, 3), 0.01)
         m = len(scene.edge_i)
-        self.edge_t = None
+        self.edge_t: np.ndarray | None = None
         ep = d / EDGES.name
         if ep.exists() and m:
-            c = read_csv(ep, EDGES.columns, allow_no_rows=True)
+            c = read_edges(ep, allow_no_rows=True)
             if len(c["t_s"]):
-                et, inv = _times(c["t_s"])
-                if len(c["t_s"]) != len(et) * m:
-                    raise RunDataError(ep, f"{len(c['t_s'])} rows for {len(et)} times of {m} edges: not one row per "
-                                           "edge and time")
-                order = np.lexsort((np.arange(len(inv)), inv))  # time-major, in the order written within a time
-                self.edge_t = et
-                self.edge_e = c["error_m"][order].reshape(len(et), m)
-                self.edge_lo = c["rho_low_m"][order].reshape(len(et), m)
-                self.edge_up = c["rho_up_m"][order].reshape(len(et), m)
+                self._edges_by_scene(ep, c, scene)
         self.cmd_t = None
         cp = d / COMMANDS.name
         if cp.exists():
@@ -61,12 +66,53 @@ class Replay:
                 self.cmd_t = ct
                 self.cmd_u = np.stack([c["human_x_m_s"], c["human_y_m_s"], c["human_z_m_s"]], axis=1)[first]
                 self.cmd_r = c["human_weight"][first]
+        # who leads when: segments.json (a run that re-planned after a lost leader), else vehicle 0
+        self.seg_t0, self.seg_leader = np.zeros(1), np.zeros(1, dtype=np.int64)
+        gp = d / SEGMENTS_JSON
+        if gp.exists():
+            segs = read_segments(gp)["segments"]
+            self.seg_t0 = np.array([float(x["t0_s"]) for x in segs])
+            self.seg_leader = np.array([int(x["leader"]) for x in segs], dtype=np.int64)
         self.waypoints_s: list[float | None] = [None] * len(scene.waypoints_m)
         sp = d / SUMMARY_JSON
         if sp.exists():
             reached = read_summary(sp).get("waypoints_reached_s") or []
             self.waypoints_s = [None if x is None else float(x) for x in reached][:len(scene.waypoints_m)]
             self.waypoints_s += [None] * (len(scene.waypoints_m) - len(self.waypoints_s))
+
+    def _edges_by_scene(self, path: Path, c: dict[str, np.ndarray], scene: Scene) -> None:
+        """edges.csv as (times, scene edges) arrays. A row goes to the scene edge with its vehicle pair;
+        after a re-plan (the ``segment`` column above 0) a segment's edges may be new ones, not in the
+        scene's graph: those rows are not drawn, and an edge a segment dropped is NaN at its times (as the
+        live page: gcs.view_feed). Without a re-plan every row must be a scene edge, once per time."""
+        n, m = scene.n_vehicles, len(scene.edge_i)
+        et, inv = _times(c["t_s"])
+        a, b = c["i"].astype(np.int64), c["j"].astype(np.int64)
+        if np.any((a < 0) | (a >= n) | (b < 0) | (b >= n)):
+            raise RunDataError(path, f"an edge names a vehicle outside 0..{n - 1}")
+        lookup = np.full(n * n, -1, dtype=np.int64)
+        si, sj = np.asarray(scene.edge_i, dtype=np.int64), np.asarray(scene.edge_j, dtype=np.int64)
+        lookup[np.minimum(si, sj) * n + np.maximum(si, sj)] = np.arange(m)
+        col = lookup[np.minimum(a, b) * n + np.maximum(a, b)]
+        replanned = bool(np.any(c["segment"] > 0))
+        if not replanned and np.any(col < 0):
+            k = int(np.flatnonzero(col < 0)[0])
+            raise RunDataError(path, f"edge ({a[k]}, {b[k]}) is not an edge of the scenario's graph")
+        ok = col >= 0
+        cell = inv[ok] * m + col[ok]
+        if len(np.unique(cell)) != len(cell):
+            raise RunDataError(path, "an edge has two rows at one time")
+        if not replanned and len(cell) != len(et) * m:
+            raise RunDataError(path, f"{len(c['t_s'])} rows for {len(et)} times of {m} edges: not one row per "
+                                     "edge and time")
+        self.edge_t = et
+
+        def table(column: str) -> np.ndarray:
+            arr = np.full(len(et) * m, np.nan)
+            arr[cell] = c[column][ok]
+            return arr.reshape(len(et), m)
+
+        self.edge_e, self.edge_lo, self.edge_up = table("error_m"), table("rho_low_m"), table("rho_up_m")
 
     @staticmethod
     def _at(times: np.ndarray, t: float) -> int:
@@ -85,8 +131,9 @@ class Replay:
         if self.cmd_t is not None:
             kc = self._at(self.cmd_t, t)
             u, r = self.cmd_u[kc], float(self.cmd_r[kc])
+        leader = int(self.seg_leader[self._at(self.seg_t0, t)])
         return Frame(t_s=t, positions_m=self.p[k], clock="mission", source="replay", phase="replay",
-                     level="-", edge_error_m=e, edge_rho_low_m=lo, edge_rho_up_m=up,
+                     level="-", leader=leader, edge_error_m=e, edge_rho_low_m=lo, edge_rho_up_m=up,
                      waypoints_reached=tuple(x is not None and x <= t + 1e-9 for x in self.waypoints_s),
                      human_velocity_m_s=u, human_weight=r, trail_m=trail)
 
@@ -99,5 +146,10 @@ class Replay:
         up, lo = self.edge_up[a:b], self.edge_lo[a:b]
         e = self.edge_e[a:b]
         if e.shape[1] > MAX_PLOT_EDGES:  # as the live page: the envelope of many edges
-            e = np.stack([e.max(axis=1), e.min(axis=1)], axis=1)
-        return (t, *e.T, up.max(axis=1), -lo.max(axis=1), up.min(axis=1), -lo.min(axis=1))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                e = np.stack([np.nanmax(e, axis=1), np.nanmin(e, axis=1)], axis=1)
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a time whose every scene edge was dropped: NaN
+            return (t, *e.T, np.nanmax(up, axis=1), -np.nanmax(lo, axis=1), np.nanmin(up, axis=1),
+                    -np.nanmin(lo, axis=1))

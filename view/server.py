@@ -193,6 +193,7 @@ class ViewServer:
             sv.scene.add_label(f"/waypoints/{k}/label", f"w{k + 1}", position=(0.0, 0.0, 0.6))
         self._wp_state = ["pending"] * len(s.waypoints_m)
         self._veh = []
+        self._leader = 0  # the vehicle drawn as the leader
         self._batch = None
         start = s.waypoints_m[0] if len(s.waypoints_m) else s.workspace_center_m
         many = s.n_vehicles > MANY_VEHICLES
@@ -312,10 +313,13 @@ class ViewServer:
                 cols = ratio_rgb_array(rs)
                 sv.scene.add_line_segments("/edges", pts, colors=np.repeat(cols[:, None, :], 2, axis=1),
                                            thickness=0.06)
-            if f.human_velocity_m_s is not None and finite[0]:
+            lead = int(f.leader) if 0 <= int(f.leader) < len(p) else 0
+            if lead != self._leader and self._batch is None and lead < len(self._veh):
+                self._mark_leader(lead)
+            if f.human_velocity_m_s is not None and finite[lead]:
                 u = np.asarray(f.human_velocity_m_s, dtype=float)
-                tip = p[0] + u * 2.0  # 2 s of the human's velocity
-                sv.scene.add_line_segments("/human", np.array([[p[0], tip]], dtype=np.float32),
+                tip = p[lead] + u * 2.0  # 2 s of the human's velocity
+                sv.scene.add_line_segments("/human", np.array([[p[lead], tip]], dtype=np.float32),
                                            colors=HUMAN_RGB, thickness=0.08)
             for k, reached in enumerate(f.waypoints_reached[:len(self._wp)]):
                 st = "reached" if reached else ("current" if k == f.current_waypoint else "pending")
@@ -326,6 +330,17 @@ class ViewServer:
             self._status.content = self._status_md(f)
             self._table.content = self._state_html(f, len(s.obstacle_radii_m))
         self._update_plot(f)
+
+    def _mark_leader(self, lead: int) -> None:
+        """Another vehicle leads (a lost leader, on_vehicle_loss continue): colour and label it, and the old
+        one as a follower (its sphere keeps its size)."""
+        sv, sysids = self._server, self.scene.sysids
+        old = self._leader
+        self._veh[old].color = FOLLOWER_RGB
+        sv.scene.add_label(f"/vehicles/{sysids[old]}/label", str(sysids[old]), position=(0.0, 0.0, 0.9))
+        self._veh[lead].color = LEADER_RGB
+        sv.scene.add_label(f"/vehicles/{sysids[lead]}/label", f"leader {sysids[lead]}", position=(0.0, 0.0, 0.9))
+        self._leader = lead
 
     def _status_md(self, f: Frame) -> str:
         clock = "mission time" if f.clock == "mission" else "vehicle clock"
