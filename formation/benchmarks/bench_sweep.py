@@ -74,7 +74,7 @@ def throughput(n_runs: int) -> list[dict]:
             client.wait_for_workers(w)
             up = time.perf_counter() - t0
             try:
-                # one warm-up run per worker loads numba's cached kernels there (once per worker process)
+                # one warm-up run per worker, as the sequential loop's process had (the realtime rows)
                 client.run(_warm)
                 t1 = time.perf_counter()
                 got = run_sweep(plan, Path(tmp) / f"w{w}", client=client)
@@ -90,20 +90,13 @@ def throughput(n_runs: int) -> list[dict]:
 
 
 def _warm() -> None:
-    """Load the compiled kernels (numba's cache) in this worker: the physics and the law, one step each."""
-    import numpy as np
-
-    from control.fastlaw import CompiledFormationController
+    """One whole in-process run of scenario 1 in this worker, nothing written: numba's cached kernels, the
+    imports and the first-run caches are loaded as in the process that flies the sequential loop (with
+    only the kernels warmed, a 12-run sweep on 1 worker measured 0.67x the loop: the rest was start-up)."""
+    from formation.simulate import run_simulation
     from scenario import load_scenario
-    from scenario.adapt import control_spec
-    from sim.fleet import Fleet
-    from sim.params import load_vehicle_params
 
-    Fleet(load_vehicle_params(None), np.zeros((1, 3))).step(1)
-    sc = load_scenario(SCENARIO)
-    c = CompiledFormationController(control_spec(sc))
-    c.engage(0.0)
-    c.step(0.0, sc.start_positions(), None, 0.01)
+    run_simulation(load_scenario(SCENARIO), None, model="quadrotor", plots=False, progress=False, write=False)
 
 
 def full_sweep(out: Path | None = None, workers: int = 2) -> dict:
