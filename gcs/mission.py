@@ -56,7 +56,15 @@ from gcs.adapters import SETPOINT_MSG_ID, Autopilot, VehicleTimeoutError, adapte
 from gcs.commands import CommandError
 from gcs.links import send_payload_rows
 from gcs.loop import Pacer, goto_velocity, saturate, separate
-from gcs.replanning import isolation_offset, keep_out_radius, lost_vehicle_spheres, segment_record
+from gcs.replanning import (
+    follow_lost_vehicles,
+    isolation_offset,
+    keep_out_radius,
+    lost_vehicle_spheres,
+    resume_goal,
+    segment_record,
+    sphere_blocks,
+)
 from gcs.setpoint_timeout import SetpointTimeoutError, SetpointTimeouts
 from gcs.station import GroundStation, StartupError
 from gcs.status import StatusLine
@@ -848,6 +856,12 @@ class Mission:
         spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack, nav_is_vehicle=not centroid_nav)
         ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, nav_point=plan.nav_point,
                                           goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
+        # a lost vehicle we still hear (not confirmed down) is a moving obstacle: its spheres follow its newest
+        # position every tick (Mission._follow_lost); a silent one's stay at its predicted stop
+        ids = sorted(avoid)
+        blocks = sphere_blocks(ids, shapes, not centroid_nav, len(sc.workspace.obstacles))
+        self._lost_spheres = (ctl_spec.world.obstacle_centers, ctl_spec.world.obstacle_centers.copy(), blocks,
+                              {k: np.array(avoid[k], dtype=float) for k in ids})
         if len(lost_pts):
             self.event(f"obstacles: lost vehicle(s) {[vs[k].sysid for k in sorted(avoid)]} at "
                        f"{np.round(lost_pts, 2).tolist()}, keep-out {keep_out:.2f} m (min_pair_distance_m, or contact "
@@ -927,6 +941,17 @@ class Mission:
         self.supervise = True
         self._enter(Phase.ENGAGED, f"flying on with {len(vertices)} vehicles {[vs[k].sysid for k in vertices]} "
                                    f"(segment {len(self.segments) - 1}; its bounds restart at its first tick)")
+
+    _lost_spheres: tuple[np.ndarray, np.ndarray, dict[int, slice], dict[int, np.ndarray]] | None = None
+
+    def _follow_lost(self, p: np.ndarray) -> None:
+        """The navigation function's spheres of each lost vehicle still heard and not down follow its newest
+        position (gcs.replanning.follow_lost_vehicles); a silent or landed one's stay where they are."""
+        assert self._lost_spheres is not None
+        centres, base, blocks, at_plan = self._lost_spheres
+        ages = self.position_ages()
+        now = {k: p[k] for k in blocks if k not in self.down and ages[k] <= LATE_POSITION_S}
+        follow_lost_vehicles(centres, base, blocks, at_plan, now)
 
     async def _move_to_shape(self, vertices: list[int], offsets: np.ndarray, lost_pts: np.ndarray,
                              keep_out: float, about_centroid: bool = False) -> bool:
@@ -1231,11 +1256,15 @@ class Mission:
                 self._restart_pending = False
                 self._seg_t0 = tm
                 self.segments[-1]["t0_s"] = tm
-                goal = next((k for k, x in enumerate(self.waypoints_reached) if x is None), len(self.waypoints_reached))
-                self.ctrl.resume(tm, goal, list(self.waypoints_reached))
+                sf = self.scenario.safety
+                goal = resume_goal(self.waypoints_reached, self._loss_t if self._loss_t is not None else tm,
+                                   sf.stale_telemetry_s + sf.tracking_time_s)
+                self.ctrl.resume(tm, goal, [x if k < goal else None for k, x in enumerate(self.waypoints_reached)])
                 self.event(f"re-planned formation engaged: t = 0 of its bounds at mission t = {tm:.2f} s, "
                            f"from waypoint {min(goal + 1, len(self.waypoints_reached))}")
             u = self.human.velocity_enu(vs[act[0]].yaw_ned_rad) if self.human is not None else np.zeros(3)
+            if self._lost_spheres is not None:
+                self._follow_lost(p)
             out = self.ctrl.step(tm, p if everyone else p[act], u, dt)
             self.last_out = out
             self.max_bound_ratio = max(self.max_bound_ratio, out.max_bound_ratio)

@@ -67,6 +67,42 @@ def lost_vehicle_spheres(lost_points: np.ndarray, offsets: list[np.ndarray], kee
     return np.array(centres, dtype=float).reshape(-1, 3), np.array(radii, dtype=float)
 
 
+def resume_goal(reached: list[float | None], t_loss_s: float, window_s: float) -> int:
+    """The waypoint a re-planned formation resumes from: the first one not reached, or an earlier one
+    reached within ``window_s`` before the loss was held (``t_loss_s``; mission times): the centroid that
+    reached it then held a vehicle that was already failing (a weak motor breaks a bound before it counts as
+    lost), so the remaining vehicles fly to it again (seen in process: a waypoint the law's 5-vehicle centroid
+    reached 0.02 s before the hold, the truth centroid of the 4 that flew on never within its tolerance)."""
+    goal = next((k for k, x in enumerate(reached) if x is None), len(reached))
+    while goal > 0:
+        last = reached[goal - 1]
+        if last is None or last < t_loss_s - window_s:
+            break
+        goal -= 1
+    return goal
+
+
+def sphere_blocks(lost_ids: list[int], offsets: list[np.ndarray], nav_is_vehicle: bool, first_row: int
+                  ) -> dict[int, slice]:
+    """The rows of each lost vehicle's spheres (:func:`lost_vehicle_spheres`, called with the points of
+    ``lost_ids`` in that order) in a world whose first ``first_row`` obstacles are the scenario's."""
+    per = (1 if nav_is_vehicle else 0) + sum(len(np.asarray(q).reshape(-1, 3)) - (1 if nav_is_vehicle else 0)
+                                             for q in offsets)
+    return {k: slice(first_row + i * per, first_row + (i + 1) * per) for i, k in enumerate(lost_ids)}
+
+
+def follow_lost_vehicles(centres: np.ndarray, base: np.ndarray, blocks: dict[int, slice],
+                         at_plan: dict[int, np.ndarray], now: dict[int, np.ndarray]) -> None:
+    """Move, in place, the spheres of each lost vehicle of ``now`` (its newest known position) by how far it
+    moved since the re-plan (``at_plan``): the spheres about s - q_k of a translating shape move with s.
+    ``base`` holds the rows as planned; vehicles not in ``now`` (confirmed down, or not heard: their
+    predicted stop stands) keep their rows."""
+    for k, rows in blocks.items():
+        p = now.get(k)
+        if p is not None and np.all(np.isfinite(p)):
+            centres[rows] = base[rows] + (np.asarray(p, dtype=float) - at_plan[k])
+
+
 @dataclass(frozen=True)
 class Isolation:
     """The translation of the remaining formation that clears the lost vehicles (all vehicles move by it)."""

@@ -250,3 +250,26 @@ def test_the_view_maps_a_replanned_graph_onto_the_scenario_edges():
         else:
             f = next(q for q in range(6) if {active[ei[q]], active[ej[q]]} == {i, j})
             assert e[k] == err[f] and lo[k] == err[f] + 1 and up[k] == err[f] + 2
+
+
+def test_a_heard_lost_vehicles_spheres_follow_it_and_a_landed_ones_stay():
+    """The spheres of a lost vehicle we still hear move with its newest position (it is a moving obstacle
+    for the navigation function); those of one that is down or silent stay where they were planned."""
+    from gcs.replanning import follow_lost_vehicles, sphere_blocks
+
+    q = _tetra()[1:] - _tetra()[0]  # 4 followers about the leader
+    shape = np.vstack([np.zeros(3), q])
+    lost = {2: np.array([30.0, 0.0, 8.0]), 4: np.array([0.0, 30.0, 8.0])}
+    centres, radii = lost_vehicle_spheres(np.array([lost[2], lost[4]]), [shape], 1.6, 0.4)
+    world = replanned_control_spec(SC, check_spec(SC), centres, radii).world
+    first = len(SC.workspace.obstacles)
+    blocks = sphere_blocks([2, 4], [shape], True, first)
+    assert blocks[2] == slice(first, first + 5) and blocks[4] == slice(first + 5, first + 10)
+    np.testing.assert_allclose(world.obstacle_centers[blocks[2]][0], lost[2])  # the vehicle leader's own sphere
+    base = world.obstacle_centers.copy()
+    moved = lost[2] + np.array([1.5, -2.0, 0.5])
+    follow_lost_vehicles(world.obstacle_centers, base, blocks, lost, {2: moved})  # 4 is down: not in now
+    np.testing.assert_allclose(world.obstacle_centers[blocks[2]], base[blocks[2]] + [1.5, -2.0, 0.5])
+    np.testing.assert_allclose(world.obstacle_centers[blocks[4]], base[blocks[4]])
+    np.testing.assert_allclose(world.obstacle_centers[:first], base[:first])  # the scenario's obstacles stay
+    assert clearance(moved, world) < 0  # where the heard lost vehicle is now is no place for the leader
