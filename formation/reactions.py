@@ -15,12 +15,13 @@ import numpy as np
 from scenario.model import Scenario
 
 # The in-process model of the ground station's hold-and-land reaction to a lost or faulty vehicle (gcs.mission,
-# ``land_all`` of safety.on_vehicle_loss, and any abort of ``continue``): a vehicle we no longer hear may still fly its last setpoint until its own
-# setpoint timeout, so the others fly with it (the escort); then everyone reachable holds for HOLD_BEFORE_LAND_S
-# (gcs.mission.MissionOptions.hold_before_land_s), moves at CLEAR_SPEED_M_S to at least safety.land_clearance_m
-# horizontally from where each lost vehicle stopped (predicted: last seen position + its last command until the
-# timeout + braking at vehicles.brake_accel_m_s2), and lands vertically at LAND_SPEED_M_S. A faulty vehicle we
-# still hear (motor, mode) is landed first. A breach without a lost vehicle: hold, then land.
+# ``land_all`` of safety.on_vehicle_loss, and any abort of ``continue``): a vehicle we no longer hear may still
+# fly its last setpoint until its own setpoint timeout, so the others fly with it (the escort); then everyone
+# reachable holds for HOLD_BEFORE_LAND_S (gcs.mission.MissionOptions.hold_before_land_s), moves at CLEAR_SPEED_M_S
+# to at least safety.land_clearance_m horizontally from where each lost vehicle stopped (predicted: last seen
+# position + its last command until the timeout + braking at vehicles.brake_accel_m_s2), and lands vertically at
+# LAND_SPEED_M_S. A faulty vehicle we still hear (motor, mode) is landed first. A breach without a lost vehicle:
+# hold, then land.
 HOLD_BEFORE_LAND_S = 3.0
 CLEAR_SPEED_M_S = 1.0  # gcs.mission.MissionOptions.hover_speed_m_s
 CLEAR_TIMEOUT_S = 20.0  # land anyway after this long clearing
@@ -40,7 +41,7 @@ class ReactionView:
     heard: np.ndarray  # (n,) bool: telemetry arrives
     landed: np.ndarray | None = None  # (n,) bool: on the ground (None: the kinematic model, never)
     goal: int = 0  # the formation's current waypoint index (ControlOutput.waypoint_index)
-    reached: list[float | None] | None = None  # ControlOutput.waypoints_reached_s
+    reached: list[float | None] | None = None  # mission time each waypoint was reached (None: not yet)
 
 
 class LandAll:
@@ -51,11 +52,14 @@ class LandAll:
     name = "land_all"
     gone: frozenset[int] = frozenset()  # vehicles no longer in the formation (a continue reaction's)
 
-    def __init__(self, n: int, setpoint_timeout_s: float, land_clearance_m: float, brake_accel_m_s2: float) -> None:
+    def __init__(self, n: int, setpoint_timeout_s: float, land_clearance_m: float, brake_accel_m_s2: float,
+                 min_pair_distance_m: float = 0.0) -> None:
         self.n = n
         self.timeout_s = setpoint_timeout_s
         self.clearance_m = land_clearance_m
         self.brake = brake_accel_m_s2
+        self.min_pair_m = min_pair_distance_m
+        self._targets: np.ndarray | None = None
         self.t0: float | None = None
         self.lost: set[int] = set()
         self.reason = ""
@@ -73,7 +77,8 @@ class LandAll:
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> LandAll:
         sf = scenario.safety
-        return cls(scenario.n_vehicles, sf.setpoint_timeout_s, sf.land_clearance_m, scenario.vehicles.brake_accel_m_s2)
+        return cls(scenario.n_vehicles, sf.setpoint_timeout_s, sf.land_clearance_m, scenario.vehicles.brake_accel_m_s2,
+                   sf.min_pair_distance_m)
 
     @property
     def active(self) -> bool:
@@ -108,22 +113,17 @@ class LandAll:
         if t < self._hold_until:
             return v
         if not self._landing:
-            if self._clear_since is None:
+            movable = np.array([k not in self.lost for k in range(self.n)])
+            if self._targets is None:  # as the ground station's hold targets: clear of the stops, pairs apart
                 self._clear_since = t
-            clear = True
-            for k in range(self.n):
-                if k in self.lost:
-                    continue
-                for p_stop in self._stops.values():
-                    d = view.seen[k, :2] - p_stop[:2]
-                    dist = float(np.hypot(d[0], d[1]))
-                    if dist < self.clearance_m:
-                        clear = False
-                        away = d / dist if dist > 1e-6 else np.array([1.0, 0.0])
-                        v[k, :2] = CLEAR_SPEED_M_S * away
-            if clear or t - self._clear_since > CLEAR_TIMEOUT_S:
+                self._targets = clear_targets(view.seen, list(self._stops.values()), self.clearance_m,
+                                              self.min_pair_m, movable)
+            assert self._clear_since is not None
+            vxy, arrived = move_horizontally(view.seen, self._targets, movable)
+            if arrived or t - self._clear_since > CLEAR_TIMEOUT_S:
                 self._landing = True
             else:
+                v[:, :2] += vxy
                 return v
         for k in range(self.n):
             if k not in self.lost or view.heard[k]:
@@ -133,6 +133,38 @@ class LandAll:
     def done(self, landed: np.ndarray) -> bool:
         reachable = [i for i in range(self.n) if i not in self.lost]
         return self._landing and bool(np.all(landed[reachable]))
+
+
+TARGET_TOLERANCE_M = 0.2  # a vehicle this close (horizontally) to its clearing target has arrived
+
+
+def clear_targets(seen: np.ndarray, avoid: list[np.ndarray], clearance_m: float, min_pair_m: float,
+                  movable: np.ndarray) -> np.ndarray:
+    """Hold targets before a vertical landing, as the ground station's (gcs.mission hold targets, gcs.loop.
+    separate): each movable vehicle pushed horizontally to ``clearance_m`` from every point of ``avoid``, then
+    every pair pushed horizontally at least ``min_pair_m`` apart (two vehicles landing in one column touch:
+    seen in process, a vehicle cleared from a lost one's stop into a column 0.5 m beside another's, 1.75 m
+    above it, landed on it)."""
+    from gcs.loop import separate
+
+    t = np.array(seen, dtype=float)
+    for k in np.flatnonzero(movable):
+        for a in avoid:
+            d = t[k, :2] - np.asarray(a, dtype=float)[:2]
+            dist = float(np.hypot(d[0], d[1]))
+            if dist < clearance_m:
+                away = d / dist if dist > 1e-6 else np.array([1.0, 0.0])
+                t[k, :2] = np.asarray(a, dtype=float)[:2] + clearance_m * away
+    return separate(t, min_pair_m, movable, horizontal=True) if min_pair_m > 0 else t
+
+
+def move_horizontally(seen: np.ndarray, targets: np.ndarray, movable: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(n, 2) horizontal velocities towards ``targets`` (gain MOVE_GAIN_PER_S, at most CLEAR_SPEED_M_S), and
+    whether every movable vehicle is within TARGET_TOLERANCE_M of its target."""
+    d = (targets[:, :2] - seen[:, :2]) * movable[:, None]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    v = d * np.minimum(MOVE_GAIN_PER_S, CLEAR_SPEED_M_S / np.maximum(dist, 1e-9))[:, None]
+    return v, bool(np.all(dist <= TARGET_TOLERANCE_M))
 
 
 
@@ -265,6 +297,19 @@ class Continue:
         r, self._resume = self._resume, None
         return r
 
+    _spheres: tuple[np.ndarray, np.ndarray, dict[int, slice], dict[int, np.ndarray]] | None = None
+
+    def follow_lost(self, seen: np.ndarray, heard: np.ndarray) -> None:
+        """Before a step of the re-planned formation: the spheres of each lost vehicle still heard and not
+        down follow its newest position (gcs.replanning.follow_lost_vehicles, as the ground station)."""
+        if self._spheres is None:
+            return
+        from gcs.replanning import follow_lost_vehicles
+
+        centres, base, blocks, at_plan = self._spheres
+        follow_lost_vehicles(centres, base, blocks, at_plan,
+                             {k: seen[k] for k in blocks if k not in self.down and heard[k]})
+
     def formation_commands(self, v_formation: np.ndarray) -> np.ndarray:
         """(n, 3): the formation's commands (rows of ``vertices``) and LAND for the lost vehicles."""
         v = np.zeros((self.n, 3))
@@ -295,10 +340,25 @@ class Continue:
         return v, bool(np.all(dist <= self.sc.gcs.hover_tolerance_m))
 
     def _hold_commands(self, view: ReactionView) -> np.ndarray:
+        """The others hold, out of the keep-out radius (horizontally) of every lost or suspect vehicle not
+        down, pairs min_pair_distance_m apart (as the ground station's hold targets during a recovery);
+        the lost ones still heard descend (LAND)."""
+        from gcs.replanning import keep_out_radius
+
         v = np.zeros((self.n, 3))
-        assert self._recovery is not None
-        for i in self.lost | self._recovery.heard_lost:
+        r = self._recovery
+        assert r is not None
+        for i in self.lost | r.heard_lost:
             v[i, 2] = -LAND_SPEED_M_S
+        out = (self.lost | r.declared) - self.down
+        avoid = [view.seen[i] if view.heard[i] else self.stops.get(i, view.seen[i]) for i in sorted(out)]
+        if avoid:
+            sf = self.sc.safety
+            movable = np.array([k in self.vertices and k not in out for k in range(self.n)])
+            targets = clear_targets(view.seen, avoid, max(keep_out_radius(self.sc), sf.min_pair_distance_m),
+                                    sf.min_pair_distance_m, movable)
+            vxy, _ = move_horizontally(view.seen, targets, movable)
+            v[:, :2] += vxy
         return v
 
     def _recover(self, view: ReactionView) -> np.ndarray | None:
@@ -400,7 +460,7 @@ class Continue:
     def _replan(self, view: ReactionView) -> np.ndarray | None:
         from control.ppc import distance_uncertainty
         from control.replan import replan
-        from gcs.replanning import isolation_offset, keep_out_radius, lost_vehicle_spheres
+        from gcs.replanning import isolation_offset, keep_out_radius, lost_vehicle_spheres, sphere_blocks
         from scenario.adapt import replanned_control_spec
 
         r = self._recovery
@@ -436,6 +496,11 @@ class Continue:
         spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack, nav_is_vehicle=not centroid_nav)
         ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, nav_point=plan.nav_point,
                                           goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
+        # a lost vehicle still heard and not down is a moving obstacle: its spheres follow it (follow_lost)
+        ids = sorted(avoid)
+        self._spheres = (ctl_spec.world.obstacle_centers, ctl_spec.world.obstacle_centers.copy(),
+                         sphere_blocks(ids, shapes, not centroid_nav, len(sc.workspace.obstacles)),
+                         {k: np.array(avoid[k], dtype=float) for k in ids})
         r.plan, r.plan_vertices, r.ctl_spec, r.shapes = plan, vertices, ctl_spec, shapes
         r.keep_out, r.margin, r.lost_pts, r.centroid_nav = keep_out, u + sf.restart_margin_m, lost_pts, centroid_nav
         self.plan_rows = vertices
@@ -474,7 +539,7 @@ class Continue:
     def _restart(self, view: ReactionView, moved: bool = False) -> np.ndarray | None:
         from control.law import FormationController
         from control.replan import restart_check
-        from gcs.replanning import segment_record
+        from gcs.replanning import resume_goal, segment_record
 
         r = self._recovery
         assert r is not None and r.plan is not None and r.plan.spec is not None
@@ -507,7 +572,12 @@ class Continue:
         ctrl = FormationController(r.ctl_spec)
         reached: list[float | None] = (list(view.reached) if view.reached is not None
                                        else [None] * len(r.ctl_spec.waypoints))
-        ctrl.resume(t, min(view.goal, len(reached)), reached)
+        # from the current waypoint, or one reached while the lost vehicle was failing (gcs.replanning.resume_goal)
+        goal = resume_goal(reached, r.t_loss, sf.stale_telemetry_s + sf.tracking_time_s)
+        if goal < min(view.goal, len(reached)):
+            self.events.append(f"{t:.2f} waypoint {goal + 1} was reached {r.t_loss - float(reached[goal] or 0):.2f} s "
+                               "before the loss was held: the remaining vehicles fly to it again")
+        ctrl.resume(t, goal, [x if k < goal else None for k, x in enumerate(reached)])
         # the segment flown ends where the loss was held, or at a silent vehicle's last report
         last = [float(view.last_seen_t[i]) for i in r.lost_now if not view.heard[i]]
         prev = self.segments[-1]

@@ -260,6 +260,8 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     react = REACTIONS[reaction](scenario)
     flyon = react if isinstance(react, Continue) else None
     act: list[int] | None = None  # after a re-plan: the vehicles the formation flies (its rows), else all
+    seg_t0 = 0.0  # mission time of the flown segment's t = 0
+    wp_reached: list[float | None] = [None] * len(scenario.navigation.waypoints_m)  # mission time
     pending = list(faults)
     fault_log: list[dict] = []
     gusts: list[tuple[float, int | None]] = []  # (end time, vehicle) of scripted gusts in force
@@ -328,7 +330,13 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             seen = np.where(got[:, None], rows, seen)
             last_seen_t[got] = t
         u = human_velocity_at(scenario, t) if human_profile else no_human
+        if act is not None and flyon is not None:  # a heard lost vehicle moves its spheres (a moving obstacle)
+            flyon.follow_lost(seen, t - last_seen_t < 0.5 * sf.stale_telemetry_s)
         out = ctrl.step(t, seen if act is None else seen[act], u, dt)
+        if flyon is not None:  # the waypoints reached, in mission time (the law's clock counts from its segment)
+            for wi, x in enumerate(out.waypoints_reached_s):
+                if x is not None and wp_reached[wi] is None:
+                    wp_reached[wi] = x + seg_t0
         ratio = out.max_bound_ratio  # what the law saw (the supervisor acts on it)
         if not react.active:
             if seen is truth:
@@ -407,11 +415,12 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
             v_cmd = react.commands(ReactionView(t, seen, last_seen_t, last_sent, last_setpoint_t,
                                                 t - last_seen_t < 0.5 * sf.stale_telemetry_s,
                                                 None if quad is None else quad.fleet.landed,
-                                                out.waypoint_index, out.waypoints_reached_s))
+                                                out.waypoint_index, wp_reached if flyon is not None
+                                                else out.waypoints_reached_s))
             resumed = flyon.take_resume() if flyon is not None else None
             if resumed is not None:  # the re-planned formation flies from the next step, a new t = 0
                 assert flyon is not None
-                ctrl, act = resumed.controller, resumed.vertices
+                ctrl, act, seg_t0 = resumed.controller, resumed.vertices, t
                 edge_i, edge_j, d_star = ctrl.spec.edge_i, ctrl.spec.edge_j, ctrl.spec.bounds.d_star
                 limit_s += flyon.resumed_after_s  # the recovery's time is not the mission's
                 for i in flyon.gone:  # out of the formation: no longer judged for tracking

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import pytest
 
 from formation.simulate import Outcome, run_simulation
@@ -38,9 +37,16 @@ def test_continue_is_the_default() -> None:
     assert SC.safety.on_vehicle_loss == "continue"
 
 
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    """Each fault flight once, its run directory written (the tests below read them)."""
+    root = tmp_path_factory.mktemp("continue")
+    return {case: _fly(faults, out=root / case) for case, faults in CASES.items()}
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_every_fault_flight_completes_with_the_rest(case: str) -> None:
-    s = _fly(CASES[case]).summary
+def test_every_fault_flight_completes_with_the_rest(flights, case: str) -> None:
+    s = flights[case].summary
     lost = {f.vehicle for f in CASES[case]}
     assert s["reaction"] == "continue"
     assert s["outcome"] == Outcome.COMPLETE, s["reaction_events"]
@@ -55,21 +61,22 @@ def test_every_fault_flight_completes_with_the_rest(case: str) -> None:
         assert s["flying_at_end"][0] != 0  # a new leader
 
 
-def test_a_replanned_run_directory_has_segments_and_segment_edges(tmp_path) -> None:
-    r = _fly(CASES["two-followers"], out=tmp_path / "run", seed=3)
-    doc = read_segments(tmp_path / "run" / "segments.json")  # validated
+def test_a_replanned_run_directory_has_segments_and_segment_edges(flights) -> None:
+    r = flights["two-followers"]
+    run = r.out_dir
+    doc = read_segments(run / "segments.json")  # validated
     assert [len(s["vehicles"]) for s in doc["segments"]] == [5, 4, 3]
     assert doc["final"] == "completed"
-    e = read_edges(tmp_path / "run" / "edges.csv")
+    e = read_edges(run / "edges.csv")
     assert sorted(set(e["segment"].astype(int).tolist())) == [0, 1, 2]
     late = e["t_s"] > doc["segments"][2]["t0_s"]
     used = {(int(i), int(j)) for i, j in zip(e["i"][late], e["j"][late], strict=True)}
     assert used and all(2 not in p and 4 not in p for p in used)  # the lost vehicles' edges are gone
-    assert read_summary(tmp_path / "run" / "summary.json")["replans"] == 2 == r.summary["replans"]
+    assert read_summary(run / "summary.json")["replans"] == 2 == r.summary["replans"]
 
 
-def test_the_same_seed_flies_the_same_recovery() -> None:
-    a, b = (_fly(CASES["leader-silent"], seed=5).summary for _ in range(2))
+def test_the_same_seed_flies_the_same_recovery(flights) -> None:
+    a, b = flights["leader-silent"].summary, _fly(CASES["leader-silent"]).summary  # seed 0 both, one written
     assert a["reaction_events"] == b["reaction_events"]
     assert a["min_pair_distance_m"] == b["min_pair_distance_m"]
     assert a["waypoints_reached_s"] == b["waypoints_reached_s"]
