@@ -91,8 +91,9 @@ def throughput(n_runs: int) -> list[dict]:
 
 def _warm() -> None:
     """One whole in-process run of scenario 1 in this worker, nothing written: numba's cached kernels, the
-    imports and the first-run caches are loaded as in the process that flies the sequential loop (with
-    only the kernels warmed, a 12-run sweep on 1 worker measured 0.67x the loop: the rest was start-up)."""
+    imports and the first-run caches are loaded as in the process that flies the sequential loop (12 runs
+    on 1 worker: 0.67x the loop with only the kernels warmed, 0.76x with this; the rest is the worker's
+    own per-task cost)."""
     from formation.simulate import run_simulation
     from scenario import load_scenario
 
