@@ -192,8 +192,6 @@ class Outcome:
     CONTACT = "contact"  # a vehicle touched another, an obstacle, or hit the ground hard
 
 
-
-
 def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinematic", plots: bool = True,
                    progress: bool = True, *, seed: int = 0, disturbances: Disturbances | None = None,
                    write: bool = True, scenario_text: str | None = None, reaction: str | None = None,
@@ -262,6 +260,7 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
     act: list[int] | None = None  # after a re-plan: the vehicles the formation flies (its rows), else all
     seg_t0 = 0.0  # mission time of the flown segment's t = 0
     wp_reached: list[float | None] = [None] * len(scenario.navigation.waypoints_m)  # mission time
+    last_goal = 0
     pending = list(faults)
     fault_log: list[dict] = []
     gusts: list[tuple[float, int | None]] = []  # (end time, vehicle) of scripted gusts in force
@@ -333,7 +332,8 @@ def run_simulation(scenario: Scenario, out_dir: Path | None, model: str = "kinem
         if act is not None and flyon is not None:  # a heard lost vehicle moves its spheres (a moving obstacle)
             flyon.follow_lost(seen, t - last_seen_t < 0.5 * sf.stale_telemetry_s)
         out = ctrl.step(t, seen if act is None else seen[act], u, dt)
-        if flyon is not None:  # the waypoints reached, in mission time (the law's clock counts from its segment)
+        if flyon is not None and out.waypoint_index != last_goal:  # a waypoint reached: note it in mission time
+            last_goal = out.waypoint_index  # (the law's clock counts from its segment's t = 0)
             for wi, x in enumerate(out.waypoints_reached_s):
                 if x is not None and wp_reached[wi] is None:
                     wp_reached[wi] = x + seg_t0
