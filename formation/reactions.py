@@ -458,14 +458,12 @@ class Continue:
         return self._replan(view)
 
     def _replan(self, view: ReactionView) -> np.ndarray | None:
-        from control.ppc import distance_uncertainty
         from control.replan import replan
-        from gcs.replanning import isolation_offset, keep_out_radius, lost_vehicle_spheres, sphere_blocks
-        from scenario.adapt import replanned_control_spec
+        from gcs.replanning import isolation, recovery
 
         r = self._recovery
         assert r is not None
-        sc, sf, t = self.sc, self.sc.safety, view.t
+        sc, t = self.sc, view.t
         act = self.vertices
         local_lost = [act.index(k) for k in r.lost_now]
         successors = [act.index(k) for k in sc.formation.successors if k in act]
@@ -478,46 +476,24 @@ class Continue:
         self.events.append(f"{t:.2f} re-plan: {plan.outcome}, graph {plan.graph} over vehicles {vertices}, leader "
                            f"{vertices[0]} ({plan.leader_rule}); checks "
                            + ", ".join(f"{f.name} {f.severity}" for f in plan.findings))
-        keep_out = max(keep_out_radius(sc), sf.min_pair_distance_m)
-        u = distance_uncertainty(sc.vehicles.position_sigma_m)
-        slack = max(sc.formation.rho_inf_m - u, 0.0)
         # the lost vehicles not down: a heard one where it is, an unheard one where it is predicted to stop
         avoid = {i: view.seen[i] if view.heard[i] else self.stops.get(i, view.seen[i])
                  for i in sorted(self.lost - self.down)}
-        lost_pts = np.array([avoid[k] for k in sorted(avoid)], dtype=float).reshape(-1, 3)
-        p = view.seen
-        centroid_nav = plan.nav_point == "centroid"
-        nav_now = p[vertices].mean(axis=0) if centroid_nav else p[vertices[0]]
-        now_offsets = p[vertices] - nav_now
-        shapes = [now_offsets]
-        if plan.reshape is not None:
-            shapes.append(now_offsets * plan.reshape.scale if plan.reshape.scale is not None
-                          else np.asarray(plan.reshape.offsets))
-        spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack, nav_is_vehicle=not centroid_nav)
-        ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, nav_point=plan.nav_point,
-                                          goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
+        rec = recovery(sc, plan, vertices, view.seen, avoid)
         # a lost vehicle still heard and not down is a moving obstacle: its spheres follow it (follow_lost)
-        ids = sorted(avoid)
-        self._spheres = (ctl_spec.world.obstacle_centers, ctl_spec.world.obstacle_centers.copy(),
-                         sphere_blocks(ids, shapes, not centroid_nav, len(sc.workspace.obstacles)),
-                         {k: np.array(avoid[k], dtype=float) for k in ids})
-        r.plan, r.plan_vertices, r.ctl_spec, r.shapes = plan, vertices, ctl_spec, shapes
-        r.keep_out, r.margin, r.lost_pts, r.centroid_nav = keep_out, u + sf.restart_margin_m, lost_pts, centroid_nav
+        self._spheres = (rec.spec.world.obstacle_centers, rec.spec.world.obstacle_centers.copy(), rec.blocks,
+                         {k: np.array(avoid[k], dtype=float) for k in rec.lost_ids})
+        r.plan, r.rec = plan, rec
         self.plan_rows = vertices
-        if len(lost_pts):
-            goal_k = min(view.goal, len(sc.navigation.waypoints_m) - 1)
-            w = sc.workspace
-            iso = isolation_offset(p[vertices], None if centroid_nav else 0, lost_pts, spheres,
-                                   np.asarray(sc.navigation.waypoints_m[goal_k]), ctl_spec.world, keep_out,
-                                   (np.asarray(w.center_m), w.radius_m - sf.geofence_margin_m,
-                                    w.floor_z_m + sf.geofence_margin_m))
+        if len(rec.lost_points):
+            iso = isolation(rec, sc, view.seen, min(view.goal, len(sc.navigation.waypoints_m) - 1))
             if iso is None:
                 self._abort(t, "re-plan: no straight move takes the remaining formation clear of the lost "
                                "vehicle(s) inside the workspace")
                 return None
             if float(np.linalg.norm(iso.delta_m)) > 0:
                 self.events.append(f"{t:.2f} isolation: {iso.detail}")
-                return self._start_move(view, p[vertices] + iso.delta_m, "isolation move", "isolate")
+                return self._start_move(view, view.seen[vertices] + iso.delta_m, "isolation move", "isolate")
         return self._restart(view)
 
     def _start_move(self, view: ReactionView, targets: np.ndarray, what: str, then: str) -> np.ndarray | None:
@@ -539,39 +515,29 @@ class Continue:
     def _restart(self, view: ReactionView, moved: bool = False) -> np.ndarray | None:
         from control.law import FormationController
         from control.replan import restart_check
-        from gcs.replanning import resume_goal, segment_record
+        from gcs.replanning import resume_goal, segment_record, shape_goal, straight_move_clearance
 
         r = self._recovery
-        assert r is not None and r.plan is not None and r.plan.spec is not None
-        t, sf, plan, vertices = view.t, self.sc.safety, r.plan, r.plan_vertices
-        rc = restart_check(plan.spec, view.seen[vertices], r.margin)
+        assert r is not None and r.plan is not None and r.plan.spec is not None and r.rec is not None
+        t, sf, plan, rec = view.t, self.sc.safety, r.plan, r.rec
+        vertices = rec.vertices
+        rc = restart_check(plan.spec, view.seen[vertices], rec.restart_margin_m)
         if not rc.ok and not moved:
-            q = np.asarray(plan.spec.offsets if plan.spec.offsets is not None else r.shapes[-1], dtype=float)
-            if len(r.shapes) > 1:
-                q = r.shapes[-1]
-            elif r.centroid_nav:
-                q = q - q.mean(axis=0)
-            start = view.seen[vertices]
-            goal = (start.mean(axis=0) if r.centroid_nav else start[0]) + q
-            s = np.linspace(0.0, 1.0, 41)[:, None, None]
-            path = start + s * (goal - start)
-            a, b = np.triu_indices(len(vertices), 1)
-            pair = float(np.linalg.norm(path[:, a] - path[:, b], axis=-1).min())
-            near = (float(np.linalg.norm(path[:, :, None, :] - r.lost_pts[None, None], axis=-1).min())
-                    if len(r.lost_pts) else math.inf)
-            if pair < sf.min_pair_distance_m or near < r.keep_out:
+            goal_p = shape_goal(rec, plan, view.seen)
+            pair, near = straight_move_clearance(view.seen[vertices], goal_p, rec.lost_points)
+            if pair < sf.min_pair_distance_m or near < rec.keep_out_m:
                 self._abort(t, f"re-plan: the straight move to the new shape would bring vehicles {pair:.2f} m "
                                f"from each other or {near:.2f} m from a lost one")
                 return None
             self.events.append(f"{t:.2f} restart check where they hold: {rc.detail}; flying to the shape first")
-            return self._start_move(view, goal, "re-shape move", "restart")
+            return self._start_move(view, goal_p, "re-shape move", "restart")
         self.events.append(f"{t:.2f} restart check: {rc.detail}")
         if not rc.ok:
             self._abort(t, f"re-plan: the restarted bounds do not contain the current errors: {rc.detail}")
             return None
-        ctrl = FormationController(r.ctl_spec)
+        ctrl = FormationController(rec.spec)
         reached: list[float | None] = (list(view.reached) if view.reached is not None
-                                       else [None] * len(r.ctl_spec.waypoints))
+                                       else [None] * len(rec.spec.waypoints))
         # from the current waypoint, or one reached while the lost vehicle was failing (gcs.replanning.resume_goal)
         goal = resume_goal(reached, r.t_loss, sf.stale_telemetry_s + sf.tracking_time_s)
         if goal < min(view.goal, len(reached)):
@@ -610,13 +576,7 @@ class _Recovery:
     lost_now: set[int] = field(default_factory=set)  # lost in this recovery, after the hold
     escort: tuple[np.ndarray, float] | None = None  # (velocity, until)
     plan: Any = None  # control.replan.Replan
-    plan_vertices: list[int] = field(default_factory=list)
-    ctl_spec: Any = None  # control.law.ControlSpec to fly on with
-    shapes: list[np.ndarray] = field(default_factory=list)
-    keep_out: float = 0.0
-    margin: float = 0.0
-    lost_pts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    centroid_nav: bool = False
+    rec: Any = None  # gcs.replanning.Recovery: the spec, spheres and margins to fly on with
     targets: np.ndarray | None = None
     move_what: str = ""
     move_then: str = ""

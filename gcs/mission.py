@@ -58,12 +58,13 @@ from gcs.links import send_payload_rows
 from gcs.loop import Pacer, goto_velocity, saturate, separate
 from gcs.replanning import (
     follow_lost_vehicles,
-    isolation_offset,
+    isolation,
     keep_out_radius,
-    lost_vehicle_spheres,
+    recovery,
     resume_goal,
     segment_record,
-    sphere_blocks,
+    shape_goal,
+    straight_move_clearance,
 )
 from gcs.setpoint_timeout import SetpointTimeoutError, SetpointTimeouts
 from gcs.station import GroundStation, StartupError
@@ -82,7 +83,7 @@ from rundir import (
     write_segments,
     write_summary,
 )
-from scenario.adapt import check_spec, figure_spec, replanned_control_spec
+from scenario.adapt import check_spec, figure_spec
 from scenario.model import Scenario
 
 log = logging.getLogger("gcs.mission")
@@ -840,41 +841,22 @@ class Mission:
         # the lost vehicles not confirmed down are obstacles: spheres of the leader's configuration space keep
         # every vehicle of the translating formation clear of them (gcs.replanning); first the leader must be
         # outside those spheres
-        keep_out = max(keep_out_radius(sc), sf.min_pair_distance_m)
-        u = distance_uncertainty(sc.vehicles.position_sigma_m)
-        slack = max(sc.formation.rho_inf_m - u, 0.0)  # how far the law lets a follower's distances err
-        avoid = self._avoid_points(self.positions())
-        lost_pts = np.array([avoid[k] for k in sorted(avoid)], dtype=float).reshape(-1, 3)
         p = self.positions()
-        centroid_nav = plan.nav_point == "centroid"
-        nav_now = p[vertices].mean(axis=0) if centroid_nav else p[vertices[0]]
-        now_offsets = p[vertices] - nav_now
-        shapes = [now_offsets]
-        if plan.reshape is not None:  # the shape it converges to: scaled about the new leader, or re-solved
-            shapes.append(now_offsets * plan.reshape.scale if plan.reshape.scale is not None
-                          else np.asarray(plan.reshape.offsets))
-        spheres = lost_vehicle_spheres(lost_pts, shapes, keep_out, slack, nav_is_vehicle=not centroid_nav)
-        ctl_spec = replanned_control_spec(sc, plan.spec, *spheres, nav_point=plan.nav_point,
-                                          goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
+        avoid = self._avoid_points(p)
+        rec = recovery(sc, plan, vertices, p, avoid)
+        ctl_spec, lost_pts, keep_out = rec.spec, rec.lost_points, rec.keep_out_m
         # a lost vehicle we still hear (not confirmed down) is a moving obstacle: its spheres follow its newest
         # position every tick (Mission._follow_lost); a silent one's stay at its predicted stop
-        ids = sorted(avoid)
-        blocks = sphere_blocks(ids, shapes, not centroid_nav, len(sc.workspace.obstacles))
-        self._lost_spheres = (ctl_spec.world.obstacle_centers, ctl_spec.world.obstacle_centers.copy(), blocks,
-                              {k: np.array(avoid[k], dtype=float) for k in ids})
+        self._lost_spheres = (ctl_spec.world.obstacle_centers, ctl_spec.world.obstacle_centers.copy(), rec.blocks,
+                              {k: np.array(avoid[k], dtype=float) for k in rec.lost_ids})
         if len(lost_pts):
-            self.event(f"obstacles: lost vehicle(s) {[vs[k].sysid for k in sorted(avoid)]} at "
+            self.event(f"obstacles: lost vehicle(s) {[vs[k].sysid for k in rec.lost_ids]} at "
                        f"{np.round(lost_pts, 2).tolist()}, keep-out {keep_out:.2f} m (min_pair_distance_m, or contact "
-                       f"distance + u + contact margin if larger); {len(spheres[1])} spheres for the leader's "
-                       f"navigation function (slack {slack:.2f} m)")
+                       f"distance + u + contact margin if larger); {len(rec.spheres[1])} spheres for the leader's "
+                       f"navigation function (slack {rec.slack_m:.2f} m)")
             goal_k = next((k for k, x in enumerate(self.waypoints_reached) if x is None),
                           len(self.waypoints_reached) - 1)
-            w = sc.workspace
-            iso = isolation_offset(p[vertices], None if centroid_nav else 0, lost_pts, spheres,
-                                   np.asarray(sc.navigation.waypoints_m[goal_k]),
-                                   ctl_spec.world, keep_out,
-                                   (np.asarray(w.center_m), w.radius_m - sf.geofence_margin_m,
-                                    w.floor_z_m + sf.geofence_margin_m))
+            iso = isolation(rec, sc, p, goal_k)
             if iso is None:
                 self.flag_abort(Level.HOLD, "re-plan: no straight move takes the remaining formation clear of the "
                                             "lost vehicle(s) inside the workspace: landing")
@@ -893,20 +875,16 @@ class Mission:
                     return
         # restart the bounds at the current errors: rho(0) must contain each of them with a margin; a
         # re-shaped formation whose current errors are outside first flies to its new shape
-        rc = restart_check(plan.spec, self.positions()[vertices], u + sf.restart_margin_m)
+        rc = restart_check(plan.spec, self.positions()[vertices], rec.restart_margin_m)
         if not rc.ok:
             # fly to the desired shape first: the re-shaped one, or the desired realization (the scenario's
             # orientation) about the navigation point
-            q = np.asarray(plan.spec.offsets if plan.spec.offsets is not None else shapes[-1], dtype=float)
-            if len(shapes) > 1:
-                q = shapes[-1]
-            elif centroid_nav:
-                q = q - q.mean(axis=0)
             self.event(f"restart check where they hold: {rc.detail}; flying to the "
-                       f"{'re-shaped' if len(shapes) > 1 else 'desired'} shape first")
-            if not await self._move_to_shape(vertices, q, lost_pts, keep_out, about_centroid=centroid_nav):
+                       f"{'re-shaped' if len(rec.shapes) > 1 else 'desired'} shape first")
+            if not await self._move_to_shape(vertices, shape_goal(rec, plan, self.positions()), lost_pts, keep_out):
                 return
-            rc = restart_check(plan.spec, self.positions()[vertices], u + sf.restart_margin_m)
+            rc = restart_check(plan.spec, self.positions()[vertices], rec.restart_margin_m)
+        u = rec.restart_margin_m - sf.restart_margin_m
         self.event(f"restart check (margin u {u:.3f} + safety.restart_margin_m {sf.restart_margin_m:g} m): {rc.detail}")
         if not rc.ok:
             self.flag_abort(Level.HOLD, f"re-plan: the restarted bounds do not contain the current errors: {rc.detail}")
@@ -953,23 +931,15 @@ class Mission:
         now = {k: p[k] for k in blocks if k not in self.down and ages[k] <= LATE_POSITION_S}
         follow_lost_vehicles(centres, base, blocks, at_plan, now)
 
-    async def _move_to_shape(self, vertices: list[int], offsets: np.ndarray, lost_pts: np.ndarray,
-                             keep_out: float, about_centroid: bool = False) -> bool:
-        """Fly the remaining vehicles straight to ``offsets`` about the new leader (which holds), or about
-        their centroid, checking first that the straight, simultaneous paths keep every pair
-        min_pair_distance_m apart and every vehicle keep_out from the lost ones. False (and an abort)
-        when they would not."""
+    async def _move_to_shape(self, vertices: list[int], goal: np.ndarray, lost_pts: np.ndarray,
+                             keep_out: float) -> bool:
+        """Fly the remaining vehicles straight to ``goal`` ((m, 3), :func:`gcs.replanning.shape_goal`),
+        checking first that the straight, simultaneous paths keep every pair min_pair_distance_m apart and
+        every vehicle keep_out from the lost ones. False (and an abort) when they would not."""
         sf = self.scenario.safety
         p = self.positions()
         start = p[vertices]
-        goal = (start.mean(axis=0) if about_centroid else start[0]) + np.asarray(offsets, dtype=float)
-        s = np.linspace(0.0, 1.0, 41)[:, None, None]
-        path = start + s * (goal - start)  # (S, m, 3)
-        m = len(vertices)
-        a, b = np.triu_indices(m, 1)
-        pair = float(np.linalg.norm(path[:, a] - path[:, b], axis=-1).min()) if m > 1 else math.inf
-        near = (float(np.linalg.norm(path[:, :, None, :] - lost_pts[None, None], axis=-1).min())
-                if len(lost_pts) else math.inf)
+        pair, near = straight_move_clearance(start, goal, lost_pts)
         if pair < sf.min_pair_distance_m or near < keep_out:
             self.flag_abort(Level.HOLD, f"re-plan: the straight move to the new shape would bring vehicles "
                                         f"{pair:.2f} m from each other or {near:.2f} m from a lost one (limits "

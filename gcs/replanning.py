@@ -17,13 +17,19 @@ than the keep-out radius to a lost one.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from control.navigation import SphereWorld, clearance
 from control.ppc import distance_uncertainty
 from scenario.model import Scenario
+
+if TYPE_CHECKING:
+    from control.law import ControlSpec
+    from control.replan import Replan
 
 #: Horizontal directions tried for the isolation move (every 15 degrees), plus straight up and down.
 DIRECTIONS = 24
@@ -176,3 +182,92 @@ def segment_record(index: int, t0_s: float, vehicles: list[int], edges: np.ndarr
             "d_star_m": [float(x) for x in np.asarray(d_star, dtype=float)], "d_low_m": f.d_low_m, "d_up_m": f.d_up_m,
             "rho_inf_m": f.rho_inf_m, "lambda_per_s": f.lambda_per_s, "upper_bound": f.upper_bound,
             "outcome": outcome, "lost": sorted(int(v) for v in lost), "reason": reason, "nav_point": nav_point}
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What a re-planned formation flies on with, and what keeps it clear of the lost vehicles: the numbers
+    both loops use after :func:`control.replan.replan` (``gcs.mission._fly_on_steps`` and the in-process
+    ``formation.reactions.Continue``)."""
+
+    spec: ControlSpec  # the controller's spec: the new graph, the world with the lost vehicles' spheres
+    vertices: list[int]  # original indices of the new formation, its leader first
+    shapes: list[np.ndarray]  # offsets from the navigation point: now, and the re-shaped one if any
+    lost_ids: list[int]  # the lost vehicles not down, in sphere order
+    lost_points: np.ndarray  # (k, 3) where they are (or are predicted to stop)
+    spheres: tuple[np.ndarray, np.ndarray]  # (centres, radii) appended to the scenario's obstacles
+    blocks: dict[int, slice]  # each lost vehicle's rows in spec.world (sphere_blocks)
+    keep_out_m: float  # max(keep_out_radius, min_pair_distance_m)
+    slack_m: float  # rho_inf - u
+    restart_margin_m: float  # u + safety.restart_margin_m (control.replan.restart_check)
+    centroid_nav: bool  # the navigation point is the centroid, not the leader
+
+    @property
+    def nav_is_vehicle(self) -> bool:
+        return not self.centroid_nav
+
+
+def recovery(scenario: Scenario, plan: Replan, vertices: list[int], positions: np.ndarray,
+             avoid: dict[int, np.ndarray]) -> Recovery:
+    """The spheres and spec of a re-plan (``plan`` ok, ``vertices`` its vertices as original indices) with
+    the vehicles at ``positions`` (n, 3, original order) and the lost ones not down at ``avoid``."""
+    from scenario.adapt import replanned_control_spec
+
+    assert plan.spec is not None
+    sf = scenario.safety
+    keep_out = max(keep_out_radius(scenario), sf.min_pair_distance_m)
+    u = distance_uncertainty(scenario.vehicles.position_sigma_m)
+    slack = max(scenario.formation.rho_inf_m - u, 0.0)  # how far the law lets a follower's distances err
+    ids = sorted(avoid)
+    pts = np.array([avoid[k] for k in ids], dtype=float).reshape(-1, 3)
+    p = np.asarray(positions, dtype=float)
+    centroid_nav = plan.nav_point == "centroid"
+    nav_now = p[vertices].mean(axis=0) if centroid_nav else p[vertices[0]]
+    now_offsets = p[vertices] - nav_now
+    shapes = [now_offsets]
+    if plan.reshape is not None:  # the shape it converges to: scaled about the new leader, or re-solved
+        shapes.append(now_offsets * plan.reshape.scale if plan.reshape.scale is not None
+                      else np.asarray(plan.reshape.offsets, dtype=float))
+    spheres = lost_vehicle_spheres(pts, shapes, keep_out, slack, nav_is_vehicle=not centroid_nav)
+    spec = replanned_control_spec(scenario, plan.spec, *spheres, nav_point=plan.nav_point,
+                                  goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
+    return Recovery(spec, list(vertices), shapes, ids, pts, spheres,
+                    sphere_blocks(ids, shapes, not centroid_nav, len(scenario.workspace.obstacles)), keep_out,
+                    slack, u + sf.restart_margin_m, centroid_nav)
+
+
+def isolation(rec: Recovery, scenario: Scenario, positions: np.ndarray, goal_k: int) -> Isolation | None:
+    """:func:`isolation_offset` of the formation ``rec`` flies, towards waypoint ``goal_k``, inside the
+    geofence (the workspace less safety.geofence_margin_m)."""
+    w, sf = scenario.workspace, scenario.safety
+    p = np.asarray(positions, dtype=float)
+    return isolation_offset(p[rec.vertices], None if rec.centroid_nav else 0, rec.lost_points, rec.spheres,
+                            np.asarray(scenario.navigation.waypoints_m[goal_k], dtype=float), rec.spec.world,
+                            rec.keep_out_m, (np.asarray(w.center_m), w.radius_m - sf.geofence_margin_m,
+                                             w.floor_z_m + sf.geofence_margin_m))
+
+
+def shape_goal(rec: Recovery, plan: Replan, positions: np.ndarray) -> np.ndarray:
+    """(m, 3) where the formation's vehicles go when the bounds cannot restart where they hold: the
+    re-shaped offsets, or the desired realization (the scenario's orientation), about the leader (which
+    holds) or about the centroid."""
+    assert plan.spec is not None
+    start = np.asarray(positions, dtype=float)[rec.vertices]
+    q = np.asarray(plan.spec.offsets if plan.spec.offsets is not None else rec.shapes[-1], dtype=float)
+    if len(rec.shapes) > 1:
+        q = rec.shapes[-1]
+    elif rec.centroid_nav:
+        q = q - q.mean(axis=0)
+    return (start.mean(axis=0) if rec.centroid_nav else start[0]) + q
+
+
+def straight_move_clearance(start: np.ndarray, goal: np.ndarray, lost_points: np.ndarray) -> tuple[float, float]:
+    """The straight, simultaneous move start -> goal ((m, 3) each): the closest any two of the vehicles come,
+    and the closest any comes to a point of ``lost_points`` (inf when there is none)."""
+    s = np.linspace(0.0, 1.0, 41)[:, None, None]
+    path = start + s * (goal - start)  # (S, m, 3)
+    a, b = np.triu_indices(len(start), 1)
+    pair = float(np.linalg.norm(path[:, a] - path[:, b], axis=-1).min()) if len(start) > 1 else math.inf
+    pts = np.asarray(lost_points, dtype=float).reshape(-1, 3)
+    near = float(np.linalg.norm(path[:, :, None, :] - pts[None, None], axis=-1).min()) if len(pts) else math.inf
+    return pair, near
