@@ -179,13 +179,18 @@ class Replan:
 
 
 def _leader(lost: set[int], remaining: list[int], positions: np.ndarray, leader: int,
-            successors: Sequence[int], desired: np.ndarray) -> tuple[int, str]:
+            successors: Sequence[int], desired: np.ndarray, names: Sequence[int] | None = None) -> tuple[int, str]:
+    """(new leader, the rule's text); the text names vertex i as ``names[i]`` (the caller's vehicle indices)."""
+    def nm(i: int) -> int:
+        return int(names[i]) if names is not None else int(i)
+
     if leader not in lost:
-        return leader, f"leader {leader} not lost: unchanged"
+        return leader, f"leader {nm(leader)} not lost: unchanged"
     for s in successors:
         if s in lost:
             continue
-        return s, f"leader {leader} lost: first remaining successor {s} (successors {list(successors)})"
+        return s, (f"leader {nm(leader)} lost: first remaining successor {nm(s)} "
+                   f"(successors {[nm(x) for x in successors]})")
     last = positions[leader]
     if np.all(np.isfinite(last)):
         d = np.linalg.norm(positions[remaining] - last, axis=1)
@@ -195,8 +200,8 @@ def _leader(lost: set[int], remaining: list[int], positions: np.ndarray, leader:
         d = np.linalg.norm(desired[remaining] - centroid, axis=1)
         where = "the centroid of the remaining vehicles' desired offsets (the lost leader's position is unknown)"
     k = int(np.flatnonzero(d <= d.min() + TIE_M)[0])  # ties: lowest original index (remaining is sorted)
-    why = "" if not successors else f"no successor of {list(successors)} remains; "
-    return remaining[k], (f"leader {leader} lost: {why}follower {remaining[k]} is closest to {where}, "
+    why = "" if not successors else f"no successor of {[nm(x) for x in successors]} remains; "
+    return remaining[k], (f"leader {nm(leader)} lost: {why}follower {nm(remaining[k])} is closest to {where}, "
                           f"{d[k]:.3f} m")
 
 
@@ -516,8 +521,12 @@ def _leader_note(vertices: Sequence[int], q: np.ndarray, spec: CheckSpec) -> tup
 
 def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, leader: int,
            successors: Sequence[int] = (), enclosure_margin_m: float | None = None,
-           limit_margin_m: float = LIMIT_MARGIN_M, centroid_nav: bool = True) -> Replan:
+           limit_margin_m: float = LIMIT_MARGIN_M, centroid_nav: bool = True,
+           names: Sequence[int] | None = None) -> Replan:
     """Re-plan the formation of ``spec`` over the vehicles that remain after ``lost``.
+
+    ``names``: how the leader rule's text names vertex i (``names[i]``, e.g. the vehicles' original
+    indices after an earlier re-plan); default i itself.
 
     ``lost``, ``leader`` and ``successors`` are indices of the current formation (0..n-1);
     ``positions_enu`` (n, 3) the current positions (rows of lost vehicles may be NaN, the others
@@ -625,7 +634,9 @@ def replan(spec: CheckSpec, lost: Collection[int], positions_enu: np.ndarray, le
 
     desired, res, where = desired_realization(spec)
     worst = float(np.max(np.abs(res))) if len(res) else 0.0
-    new_leader, rule = _leader(lost_set, remaining, p_now, int(leader), successors, desired)
+    if names is not None and len(names) != spec.n:
+        raise ValueError(f"names must name the {spec.n} vertices, got {len(names)}")
+    new_leader, rule = _leader(lost_set, remaining, p_now, int(leader), successors, desired, names)
     vertices = [new_leader] + [v for v in remaining if v != new_leader]
     if worst > REALIZABLE_TOL_M:
         return result("land", [f"the current desired distances are not realizable (max |residual| {worst:.3f} m > "

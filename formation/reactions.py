@@ -467,7 +467,7 @@ class Continue:
         act = self.vertices
         local_lost = [act.index(k) for k in r.lost_now]
         successors = [act.index(k) for k in sc.formation.successors if k in act]
-        plan = replan(self.spec, local_lost, view.seen[act], 0, successors)
+        plan = replan(self.spec, local_lost, view.seen[act], 0, successors, names=act)
         if not plan.ok or plan.spec is None:
             self._abort(t, "re-plan: cannot fly on: " + "; ".join(
                 list(plan.reasons) + [f"{f.name}: {f.detail}" for f in plan.failed]))

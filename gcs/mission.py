@@ -726,8 +726,9 @@ class Mission:
         successors = [act.index(k) for k in self.scenario.formation.successors if k in act]
         self._start_replanner()
         assert self._replanner is not None
-        return asyncio.get_running_loop().run_in_executor(self._replanner, replan, spec, local_lost, p_local, 0,
-                                                          successors)
+        return asyncio.get_running_loop().run_in_executor(
+            self._replanner, partial(replan, spec, local_lost, p_local, 0, successors,
+                                     names=[self.vehicles[k].sysid for k in act]))  # the events name sysids
 
     async def _fly_on(self, reasons: str, declared: set[int], about: list[set[int]]) -> None:
         try:

@@ -289,6 +289,12 @@ def test_leader_loss_successors_then_closest_follower(h9: CheckSpec) -> None:
     r = replan(h9, [0, 5], pos, leader=0, successors=[5, 3, 2])
     assert r.leader == 3 and r.vertices == (3, 1, 2, 4, 6, 7, 8) and r.ok, r.reasons
     assert "first remaining successor 3" in r.leader_rule
+    # the text names the caller's vehicles when given (after an earlier re-plan vertex k is another vehicle)
+    named = replan(h9, [0, 5], pos, leader=0, successors=[5, 3, 2], names=[10 + k for k in range(h9.n)])
+    assert named.leader == 3
+    assert named.leader_rule == "leader 10 lost: first remaining successor 13 (successors [15, 13, 12])"
+    with pytest.raises(ValueError, match="names must name the 9 vertices"):
+        replan(h9, [0], pos, leader=0, names=[1, 2])
     np.testing.assert_allclose(r.spec.offsets[0], 0.0, atol=1e-12)
     np.testing.assert_allclose(r.spec.offsets, h9.offsets[list(r.vertices)] - h9.offsets[3], atol=1e-12)
     # no successor: the follower closest to where the leader was last seen. Vehicle 7 is pushed to 1.0 m
