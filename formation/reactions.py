@@ -95,13 +95,9 @@ class LandAll:
         unheard = [i for i in sorted(self.lost) if not view.heard[i]]
         for i in unheard:  # where an unheard vehicle comes to rest: its last command until its timeout, then brakes
             if i not in self._stops:
-                vel = view.last_command[i]
-                t_stop = view.last_setpoint_t[i] + self.timeout_s
-                speed = float(np.linalg.norm(vel))
-                brake = vel * (speed / (2.0 * self.brake)) if speed > 0 else np.zeros(3)
-                self._stops[i] = view.seen[i] + vel * max(t_stop - view.last_seen_t[i], 0.0) + brake
+                self._stops[i], t_stop = predicted_stop(view, i, self.timeout_s, self.brake)
                 if self._escort is None and t < t_stop:
-                    self._escort = (i, vel.copy(), t_stop)
+                    self._escort = (i, view.last_command[i].copy(), t_stop)
         if self._escort is not None and t < self._escort[2]:  # fly with it until its own timeout stops it
             v[:] = self._escort[1]
             return v
@@ -133,6 +129,17 @@ class LandAll:
     def done(self, landed: np.ndarray) -> bool:
         reachable = [i for i in range(self.n) if i not in self.lost]
         return self._landing and bool(np.all(landed[reachable]))
+
+
+def predicted_stop(view: ReactionView, i: int, setpoint_timeout_s: float, brake_accel_m_s2: float
+                   ) -> tuple[np.ndarray, float]:
+    """(where unheard vehicle ``i`` comes to rest, when its own setpoint timeout stops it): its last command
+    from its last report until the timeout, then braking at ``brake_accel_m_s2``."""
+    vel = view.last_command[i]
+    t_stop = float(view.last_setpoint_t[i]) + setpoint_timeout_s
+    speed = float(np.linalg.norm(vel))
+    brake = vel * (speed / (2.0 * brake_accel_m_s2)) if speed > 0 else np.zeros(3)
+    return view.seen[i] + vel * max(t_stop - float(view.last_seen_t[i]), 0.0) + brake, t_stop
 
 
 TARGET_TOLERANCE_M = 0.2  # a vehicle this close (horizontally) to its clearing target has arrived
@@ -242,10 +249,6 @@ class Continue:
         return self._land is not None
 
     @property
-    def t0(self) -> float | None:
-        return None if self._land is None else self._land.t0
-
-    @property
     def landing(self) -> frozenset[int]:
         """The vehicles commanded to LAND: the lost ones still heard (and not yet down)."""
         out = self.lost - self.down
@@ -297,18 +300,13 @@ class Continue:
         r, self._resume = self._resume, None
         return r
 
-    _spheres: tuple[np.ndarray, np.ndarray, dict[int, slice], dict[int, np.ndarray]] | None = None
+    _flown: Any = None  # gcs.replanning.Recovery of the re-planned formation flown (None: the scenario's)
 
     def follow_lost(self, seen: np.ndarray, heard: np.ndarray) -> None:
         """Before a step of the re-planned formation: the spheres of each lost vehicle still heard and not
-        down follow its newest position (gcs.replanning.follow_lost_vehicles, as the ground station)."""
-        if self._spheres is None:
-            return
-        from gcs.replanning import follow_lost_vehicles
-
-        centres, base, blocks, at_plan = self._spheres
-        follow_lost_vehicles(centres, base, blocks, at_plan,
-                             {k: seen[k] for k in blocks if k not in self.down and heard[k]})
+        down follow its newest position (gcs.replanning.Recovery.follow, as the ground station)."""
+        if self._flown is not None:
+            self._flown.follow({k: seen[k] for k in self._flown.lost_ids if k not in self.down and heard[k]})
 
     def formation_commands(self, v_formation: np.ndarray) -> np.ndarray:
         """(n, 3): the formation's commands (rows of ``vertices``) and LAND for the lost vehicles."""
@@ -401,7 +399,7 @@ class Continue:
             return self._hold_commands(view)
         if r.step == "move":
             assert r.targets is not None
-            v, arrived = self._move(view, r.targets, self.plan_rows)
+            v, arrived = self._move(view, r.targets, r.rec.vertices)
             if arrived:
                 return self._after_move(view)
             if t >= r.until:
@@ -410,16 +408,11 @@ class Continue:
             return v
         raise AssertionError(r.step)
 
-    plan_rows: list[int]
-
     def _predict_stop(self, view: ReactionView, i: int) -> float:
-        """Where unheard vehicle ``i`` comes to rest (into ``stops``): its last command until its own
-        setpoint timeout, then braking at vehicles.brake_accel_m_s2. Returns the timeout's time."""
-        vel = view.last_command[i]
-        t_stop = float(view.last_setpoint_t[i]) + self.sc.safety.setpoint_timeout_s
-        speed = float(np.linalg.norm(vel))
-        brake = vel * (speed / (2.0 * self.sc.vehicles.brake_accel_m_s2)) if speed > 0 else np.zeros(3)
-        self.stops[i] = view.seen[i] + vel * max(t_stop - float(view.last_seen_t[i]), 0.0) + brake
+        """Where unheard vehicle ``i`` comes to rest, into ``stops`` (:func:`predicted_stop`); returns the
+        time of its timeout."""
+        self.stops[i], t_stop = predicted_stop(view, i, self.sc.safety.setpoint_timeout_s,
+                                               self.sc.vehicles.brake_accel_m_s2)
         return t_stop
 
     def _after_hold(self, view: ReactionView) -> np.ndarray | None:
@@ -480,11 +473,7 @@ class Continue:
         avoid = {i: view.seen[i] if view.heard[i] else self.stops.get(i, view.seen[i])
                  for i in sorted(self.lost - self.down)}
         rec = recovery(sc, plan, vertices, view.seen, avoid)
-        # a lost vehicle still heard and not down is a moving obstacle: its spheres follow it (follow_lost)
-        self._spheres = (rec.spec.world.obstacle_centers, rec.spec.world.obstacle_centers.copy(), rec.blocks,
-                         {k: np.array(avoid[k], dtype=float) for k in rec.lost_ids})
         r.plan, r.rec = plan, rec
-        self.plan_rows = vertices
         if len(rec.lost_points):
             iso = isolation(rec, sc, view.seen, min(view.goal, len(sc.navigation.waypoints_m) - 1))
             if iso is None:
@@ -499,10 +488,10 @@ class Continue:
     def _start_move(self, view: ReactionView, targets: np.ndarray, what: str, then: str) -> np.ndarray | None:
         r = self._recovery
         assert r is not None
-        dist = float(np.linalg.norm(targets - view.seen[self.plan_rows], axis=1).max())
+        dist = float(np.linalg.norm(targets - view.seen[r.rec.vertices], axis=1).max())
         r.step, r.targets, r.move_what, r.move_then = "move", targets, what, then
         r.move_t0, r.until = view.t, view.t + 2.0 * dist / CLEAR_SPEED_M_S + MOVE_TIMEOUT_EXTRA_S
-        v, _ = self._move(view, targets, self.plan_rows)
+        v, _ = self._move(view, targets, r.rec.vertices)
         return v
 
     def _after_move(self, view: ReactionView) -> np.ndarray | None:
@@ -555,6 +544,7 @@ class Continue:
         self.events.append(f"{t:.2f} flying on with {vertices} (segment {seg['index']}, t = 0 of its bounds now)")
         self.spec, self.vertices = plan.spec, vertices
         self._resume = Resume(ctrl, vertices, seg)
+        self._flown = rec  # a lost vehicle still heard and not down is a moving obstacle (follow_lost)
         self.resumed_after_s = t - r.t_loss
         self._recovery = None
         return self.formation_commands(np.zeros((len(vertices), 3)))

@@ -57,7 +57,7 @@ from gcs.commands import CommandError
 from gcs.links import send_payload_rows
 from gcs.loop import Pacer, goto_velocity, saturate, separate
 from gcs.replanning import (
-    follow_lost_vehicles,
+    Recovery,
     isolation,
     keep_out_radius,
     recovery,
@@ -848,8 +848,7 @@ class Mission:
         ctl_spec, lost_pts, keep_out = rec.spec, rec.lost_points, rec.keep_out_m
         # a lost vehicle we still hear (not confirmed down) is a moving obstacle: its spheres follow its newest
         # position every tick (Mission._follow_lost); a silent one's stay at its predicted stop
-        self._lost_spheres = (ctl_spec.world.obstacle_centers, ctl_spec.world.obstacle_centers.copy(), rec.blocks,
-                              {k: np.array(avoid[k], dtype=float) for k in rec.lost_ids})
+        self._recovery = rec
         if len(lost_pts):
             self.event(f"obstacles: lost vehicle(s) {[vs[k].sysid for k in rec.lost_ids]} at "
                        f"{np.round(lost_pts, 2).tolist()}, keep-out {keep_out:.2f} m (min_pair_distance_m, or contact "
@@ -921,16 +920,15 @@ class Mission:
         self._enter(Phase.ENGAGED, f"flying on with {len(vertices)} vehicles {[vs[k].sysid for k in vertices]} "
                                    f"(segment {len(self.segments) - 1}; its bounds restart at its first tick)")
 
-    _lost_spheres: tuple[np.ndarray, np.ndarray, dict[int, slice], dict[int, np.ndarray]] | None = None
+    _recovery: Recovery | None = None  # the last re-plan's (its spheres are the flown spec's)
 
     def _follow_lost(self, p: np.ndarray) -> None:
         """The navigation function's spheres of each lost vehicle still heard and not down follow its newest
-        position (gcs.replanning.follow_lost_vehicles); a silent or landed one's stay where they are."""
-        assert self._lost_spheres is not None
-        centres, base, blocks, at_plan = self._lost_spheres
+        position (gcs.replanning.Recovery.follow); a silent or landed one's stay where they are."""
+        assert self._recovery is not None
         ages = self.position_ages()
-        now = {k: p[k] for k in blocks if k not in self.down and ages[k] <= LATE_POSITION_S}
-        follow_lost_vehicles(centres, base, blocks, at_plan, now)
+        self._recovery.follow({k: p[k] for k in self._recovery.lost_ids
+                               if k not in self.down and ages[k] <= LATE_POSITION_S})
 
     async def _move_to_shape(self, vertices: list[int], goal: np.ndarray, lost_pts: np.ndarray,
                              keep_out: float) -> bool:
@@ -1234,7 +1232,7 @@ class Mission:
                 self.event(f"re-planned formation engaged: t = 0 of its bounds at mission t = {tm:.2f} s, "
                            f"from waypoint {min(goal + 1, len(self.waypoints_reached))}")
             u = self.human.velocity_enu(vs[act[0]].yaw_ned_rad) if self.human is not None else np.zeros(3)
-            if self._lost_spheres is not None:
+            if self._recovery is not None:
                 self._follow_lost(p)
             out = self.ctrl.step(tm, p if everyone else p[act], u, dt)
             self.last_out = out

@@ -201,10 +201,13 @@ class Recovery:
     slack_m: float  # rho_inf - u
     restart_margin_m: float  # u + safety.restart_margin_m (control.replan.restart_check)
     centroid_nav: bool  # the navigation point is the centroid, not the leader
+    planned_centres: np.ndarray  # spec.world.obstacle_centers as planned (follow moves the live ones)
 
-    @property
-    def nav_is_vehicle(self) -> bool:
-        return not self.centroid_nav
+    def follow(self, now: dict[int, np.ndarray]) -> None:
+        """A lost vehicle still heard and not down is a moving obstacle: move its spheres in ``spec.world``
+        by how far it moved since the re-plan (``now``: the newest position of each such vehicle)."""
+        follow_lost_vehicles(self.spec.world.obstacle_centers, self.planned_centres, self.blocks,
+                             dict(zip(self.lost_ids, self.lost_points, strict=True)), now)
 
 
 def recovery(scenario: Scenario, plan: Replan, vertices: list[int], positions: np.ndarray,
@@ -233,7 +236,7 @@ def recovery(scenario: Scenario, plan: Replan, vertices: list[int], positions: n
                                   goal_offset=None if centroid_nav else shapes[-1].mean(axis=0))
     return Recovery(spec, list(vertices), shapes, ids, pts, spheres,
                     sphere_blocks(ids, shapes, not centroid_nav, len(scenario.workspace.obstacles)), keep_out,
-                    slack, u + sf.restart_margin_m, centroid_nav)
+                    slack, u + sf.restart_margin_m, centroid_nav, spec.world.obstacle_centers.copy())
 
 
 def isolation(rec: Recovery, scenario: Scenario, positions: np.ndarray, goal_k: int) -> Isolation | None:
